@@ -1,0 +1,518 @@
+//! Adams & MacKay's run-length recursion (001 §3.3 eq. 1) over any conjugate model, in log space.
+//!
+//! Convention: after `x_1..x_t`, the run length `r_t` counts the earlier observations of the
+//! run that `x_t` belongs to, so `r_1 = 0` and `P(r_t = 0 | x_1..t)` is the probability that
+//! `x_t` starts a new segment. Runs are stored oldest first, each with the frame it started at,
+//! so `r = t - start` and the run that started at a given frame is found by binary search.
+
+use crate::error::{Error, Result, check_finite};
+use crate::special::log_sum_exp;
+
+use super::model::ConjugateModel;
+
+/// Values this large overflow the squared deviations of any model: they are rejected rather
+/// than silently turning the posterior into NaN.
+const MAX_ABS_VALUE: f64 = 1e100;
+
+/// How changepoints are decided from the run-length posterior. A run is *confirmed* once it is
+/// at least `lag` frames old; frame s is declared a changepoint at the first step t >= s + lag at
+/// which the run that started at s wins by the rule, provided s lies after the last declared
+/// changepoint (by at least `min_separation`). The online detector thus decides `lag` frames
+/// late or later: weak changes can take a few more frames to win.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum DecisionRule {
+    /// The run holds at least this share of the posterior (the most probable such run wins).
+    Threshold(f64),
+    /// The run is the MAP run.
+    MapRunLength,
+}
+
+/// Options of a detector; `Default` gives the documented defaults.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BocpdOptions {
+    /// Constant hazard `H = 1/theta_h`; the papers use `theta_h = 250` (001 §4.1).
+    pub hazard: f64,
+    /// Keep every run length (the full posterior). Otherwise prune.
+    pub exact: bool,
+    /// Drop run lengths whose posterior mass falls below this after a step; the remaining
+    /// mass is renormalised. Per step, at most `prune_below` times the number of dropped runs is
+    /// discarded; the running total is reported as `discarded_mass`.
+    pub prune_below: f64,
+    /// Keep at most this many of the most probable run lengths.
+    pub max_run_lengths: Option<usize>,
+    pub rule: DecisionRule,
+    /// Frames a run must have before it can be declared. Pruning also spares runs younger
+    /// than `lag`: in many dimensions the first frames of a new segment are improbable under the
+    /// broad prior predictive too (at d = 50 a run can start at 1e-22 and dominate three frames
+    /// later), so a run is kept at least until the frame it started at has been judged.
+    pub lag: usize,
+    /// Changepoints closer than this to the previous one are not declared.
+    pub min_separation: usize,
+}
+
+impl Default for BocpdOptions {
+    fn default() -> Self {
+        Self {
+            hazard: 1.0 / 250.0,
+            exact: false,
+            prune_below: 1e-8,
+            max_run_lengths: None,
+            rule: DecisionRule::Threshold(0.5),
+            lag: 5,
+            min_separation: 1,
+        }
+    }
+}
+
+impl BocpdOptions {
+    pub fn validate(&self) -> Result<()> {
+        if !(self.hazard > 0.0 && self.hazard < 1.0) {
+            return Err(Error::invalid(
+                "hazard",
+                self.hazard,
+                "must lie in the open interval (0, 1)",
+            ));
+        }
+        if !(self.prune_below >= 0.0 && self.prune_below < 1.0) {
+            return Err(Error::invalid(
+                "prune_below",
+                self.prune_below,
+                "must lie in [0, 1)",
+            ));
+        }
+        if self.max_run_lengths == Some(0) {
+            return Err(Error::invalid("max_run_lengths", 0, "must be >= 1 or None"));
+        }
+        if let DecisionRule::Threshold(p) = self.rule
+            && !(p > 0.0 && p <= 1.0)
+        {
+            return Err(Error::invalid("threshold", p, "must lie in (0, 1]"));
+        }
+        if self.min_separation == 0 {
+            return Err(Error::invalid("min_separation", 0, "must be >= 1"));
+        }
+        Ok(())
+    }
+}
+
+/// What one online step reports.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Step {
+    /// The frame judged at this step, `t - lag` (None during the first `lag` frames).
+    pub frame: Option<usize>,
+    /// `P(r_t = lag | x_1..t)`: the probability that `frame` started a segment.
+    pub changepoint_probability: f64,
+    /// The most probable run length now.
+    pub map_run_length: usize,
+    /// A changepoint this step declared (a frame index), if any.
+    pub changepoint: Option<usize>,
+}
+
+/// The result of segmenting a whole series.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Segmentation {
+    /// Frames that start a segment, ascending; frame 0 is never listed.
+    pub changepoints: Vec<usize>,
+    /// Per frame s, the largest posterior mass the run that started at s reached once confirmed
+    /// (`max_{t >= s+lag} P(r_t = t - s | x_1..t)`); for the last `lag` frames, the final
+    /// posterior's mass at that run. Frame 0 has probability 1 by convention.
+    pub changepoint_probability: Vec<f64>,
+    /// Per frame, the MAP run length.
+    pub map_run_length: Vec<usize>,
+    /// Posterior mass discarded by pruning over the whole series.
+    pub discarded_mass: f64,
+    /// Mean number of run lengths kept per step.
+    pub mean_run_lengths: f64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Run {
+    start: usize,
+    slot: usize,
+    log_mass: f64,
+    /// The largest mass since the run was confirmed (0 before).
+    peak: f64,
+}
+
+/// Bayesian online changepoint detector over a conjugate model.
+#[derive(Debug, Clone)]
+pub struct Bocpd<M> {
+    model: M,
+    options: BocpdOptions,
+    log_hazard: f64,
+    log_continue: f64,
+    arena: Vec<f64>,
+    free_slots: Vec<usize>,
+    runs: Vec<Run>,
+    t: usize,
+    last_changepoint: usize,
+    discarded_mass: f64,
+    scratch_masses: Vec<f64>,
+    keep_flags: Vec<bool>,
+    /// `(start, peak)` of runs dropped by pruning, collected only while `run` reports them.
+    retired: Vec<(usize, f64)>,
+    record_retired: bool,
+}
+
+impl<M: ConjugateModel + Clone> Bocpd<M> {
+    pub fn new(model: M, options: BocpdOptions) -> Result<Self> {
+        options.validate()?;
+        Ok(Self {
+            model,
+            log_hazard: options.hazard.ln(),
+            log_continue: (-options.hazard).ln_1p(),
+            options,
+            arena: Vec::new(),
+            free_slots: Vec::new(),
+            runs: Vec::new(),
+            t: 0,
+            last_changepoint: 0,
+            discarded_mass: 0.0,
+            scratch_masses: Vec::new(),
+            keep_flags: Vec::new(),
+            retired: Vec::new(),
+            record_retired: false,
+        })
+    }
+
+    pub fn model(&self) -> &M {
+        &self.model
+    }
+    pub fn options(&self) -> &BocpdOptions {
+        &self.options
+    }
+    pub fn dim(&self) -> usize {
+        self.model.dim()
+    }
+    /// Frames seen since the last reset.
+    pub fn time(&self) -> usize {
+        self.t
+    }
+    /// Number of run lengths currently kept.
+    pub fn num_run_lengths(&self) -> usize {
+        self.runs.len()
+    }
+    /// Posterior mass discarded by pruning since the last reset.
+    pub fn discarded_mass(&self) -> f64 {
+        self.discarded_mass
+    }
+
+    /// The current run-length posterior as `(run length, probability)`, shortest run first.
+    pub fn run_length_distribution(&self) -> Vec<(usize, f64)> {
+        let now = self.t.saturating_sub(1);
+        self.runs
+            .iter()
+            .rev()
+            .map(|r| (now - r.start, r.log_mass.exp()))
+            .collect()
+    }
+
+    /// Forgets every observation; options and model stay.
+    pub fn reset(&mut self) {
+        self.runs.clear();
+        self.free_slots.clear();
+        self.arena.clear();
+        self.t = 0;
+        self.last_changepoint = 0;
+        self.discarded_mass = 0.0;
+        self.retired.clear();
+    }
+
+    fn allocate_slot(&mut self) -> usize {
+        if let Some(s) = self.free_slots.pop() {
+            return s;
+        }
+        let len = self.model.slot_len();
+        let s = self.arena.len() / len;
+        self.arena.resize(self.arena.len() + len, 0.0);
+        s
+    }
+
+    fn slot_mut(arena: &mut [f64], slot: usize, len: usize) -> &mut [f64] {
+        &mut arena[slot * len..(slot + 1) * len]
+    }
+
+    fn check_frame(&self, x: &[f64], row: usize) -> Result<()> {
+        let d = self.model.dim();
+        if x.len() != d {
+            return Err(Error::shape(
+                format!("X[{row}]"),
+                format!("a frame of {d} values"),
+                format!("{} values", x.len()),
+            ));
+        }
+        check_finite("X", x, d, row)?;
+        if let Some(j) = x.iter().position(|v| v.abs() > MAX_ABS_VALUE) {
+            return Err(Error::invalid(
+                format!("X[{row}, {j}]"),
+                x[j],
+                format!("|value| must be below {MAX_ABS_VALUE:e}; rescale the signal"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Absorbs one frame and returns this step's readout.
+    pub fn update(&mut self, x: &[f64]) -> Result<Step> {
+        self.check_frame(x, self.t)?;
+        self.absorb(x);
+        Ok(self.readout())
+    }
+
+    fn absorb(&mut self, x: &[f64]) {
+        let t = self.t;
+        let len = self.model.slot_len();
+        if t == 0 {
+            let slot = self.allocate_slot();
+            let s = Self::slot_mut(&mut self.arena, slot, len);
+            self.model.write_prior(s);
+            self.model.predict_and_absorb(s, 0, x);
+            self.runs.push(Run {
+                start: 0,
+                slot,
+                log_mass: 0.0,
+                peak: 0.0,
+            });
+            self.t = 1;
+            return;
+        }
+        // Growth: every run continues and absorbs x. Masses were normalised last step.
+        for run in &mut self.runs {
+            let s = Self::slot_mut(&mut self.arena, run.slot, len);
+            let lp = self.model.predict_and_absorb(s, t - run.start, x);
+            run.log_mass += self.log_continue + lp;
+        }
+        // Changepoint: x starts a new run, from the whole previous mass times the hazard.
+        let new_log_mass = self.log_hazard + self.model.prior_log_predictive(x);
+        let log_z = log_sum_exp(
+            self.runs
+                .iter()
+                .map(|r| r.log_mass)
+                .chain(std::iter::once(new_log_mass)),
+        );
+        for run in &mut self.runs {
+            run.log_mass -= log_z;
+        }
+        let mut new_log_mass = new_log_mass - log_z;
+        let mut keep_new = true;
+        if !self.options.exact {
+            keep_new = self.prune(&mut new_log_mass);
+        }
+        if keep_new {
+            let slot = self.allocate_slot();
+            let s = Self::slot_mut(&mut self.arena, slot, len);
+            self.model.write_prior(s);
+            self.model.predict_and_absorb(s, 0, x);
+            self.runs.push(Run {
+                start: t,
+                slot,
+                log_mass: new_log_mass,
+                peak: 0.0,
+            });
+        }
+        self.t += 1;
+    }
+
+    /// Drops improbable runs (and, with a cap, all but the most probable), renormalises, and
+    /// says whether the new run survives. The most probable hypothesis always survives.
+    fn prune(&mut self, new_log_mass: &mut f64) -> bool {
+        let best = self
+            .runs
+            .iter()
+            .map(|r| r.log_mass)
+            .fold(*new_log_mass, f64::max);
+        let mut cap_floor = f64::NEG_INFINITY;
+        if let Some(cap) = self.options.max_run_lengths
+            && self.runs.len() + 1 > cap
+        {
+            let masses = &mut self.scratch_masses;
+            masses.clear();
+            masses.extend(self.runs.iter().map(|r| r.log_mass));
+            masses.push(*new_log_mass);
+            let (_, kth, _) = masses.select_nth_unstable_by(cap - 1, |a, b| b.total_cmp(a));
+            cap_floor = *kth;
+        }
+        let mass_floor = if self.options.prune_below > 0.0 {
+            self.options.prune_below.ln().min(best)
+        } else {
+            f64::NEG_INFINITY
+        };
+        let floor = mass_floor.max(cap_floor);
+        let now = self.t;
+        let grace = self.options.lag.max(1);
+        let floor_at = |start: usize| {
+            if now - start < grace { cap_floor } else { floor }
+        };
+        // Ties at the floor could keep more than `cap`: the budget counts them out, newest first.
+        let mut budget = self.options.max_run_lengths.unwrap_or(usize::MAX);
+        let keep_new = *new_log_mass >= floor_at(now);
+        if keep_new {
+            budget -= 1;
+        }
+        let mut dropped = if keep_new { 0.0 } else { new_log_mass.exp() };
+        let mut keep = std::mem::take(&mut self.keep_flags);
+        keep.clear();
+        keep.resize(self.runs.len(), false);
+        for (flag, run) in keep.iter_mut().zip(&self.runs).rev() {
+            if run.log_mass >= floor_at(run.start) && budget > 0 {
+                budget -= 1;
+                *flag = true;
+            } else {
+                dropped += run.log_mass.exp();
+                self.free_slots.push(run.slot);
+                if self.record_retired {
+                    self.retired.push((run.start, run.peak));
+                }
+            }
+        }
+        let mut flags = keep.iter();
+        self.runs.retain(|_| *flags.next().expect("one flag per run"));
+        self.keep_flags = keep;
+        if dropped > 0.0 {
+            self.discarded_mass += dropped;
+            let log_kept = (-dropped).ln_1p();
+            for run in &mut self.runs {
+                run.log_mass -= log_kept;
+            }
+            *new_log_mass -= log_kept;
+        }
+        keep_new
+    }
+
+    fn readout(&mut self) -> Step {
+        let now = self.t - 1;
+        let lag = self.options.lag;
+        let last = self.last_changepoint;
+        let min_sep = self.options.min_separation;
+        let mut map: Option<&Run> = None;
+        let mut winner: Option<(usize, f64)> = None;
+        for run in self.runs.iter_mut() {
+            let mass = run.log_mass.exp();
+            let confirmed = now - run.start >= lag;
+            if confirmed {
+                run.peak = run.peak.max(mass);
+            }
+            if map.is_none_or(|m| run.log_mass > m.log_mass) {
+                map = Some(run);
+            }
+            let eligible = confirmed && run.start > last && run.start - last >= min_sep;
+            if let DecisionRule::Threshold(p) = self.options.rule
+                && eligible
+                && mass >= p
+                && winner.is_none_or(|(_, w)| mass > w)
+            {
+                winner = Some((run.start, mass));
+            }
+        }
+        let map = *map.expect("at least one run after a step");
+        let map_run_length = now - map.start;
+        if self.options.rule == DecisionRule::MapRunLength
+            && map_run_length >= lag
+            && map.start > last
+            && map.start - last >= min_sep
+        {
+            winner = Some((map.start, map.log_mass.exp()));
+        }
+        let changepoint = winner.map(|(s, _)| s);
+        if let Some(s) = changepoint {
+            self.last_changepoint = s;
+        }
+        let frame = now.checked_sub(lag);
+        Step {
+            frame,
+            changepoint_probability: frame.map_or(0.0, |s| self.mass_of_start(s)),
+            map_run_length,
+            changepoint,
+        }
+    }
+
+    /// Posterior mass of the run that started at frame `start` (0 if it was pruned).
+    fn mass_of_start(&self, start: usize) -> f64 {
+        match self.runs.binary_search_by_key(&start, |r| r.start) {
+            Ok(i) => self.runs[i].log_mass.exp(),
+            Err(_) => 0.0,
+        }
+    }
+
+    fn check_series(&self, data: &[f64]) -> Result<usize> {
+        let d = self.model.dim();
+        if data.is_empty() {
+            return Err(Error::Empty {
+                name: "X".into(),
+                what: "the series (no frames)".into(),
+            });
+        }
+        if data.len() % d != 0 {
+            return Err(Error::shape(
+                "X",
+                format!("rows of {d} values"),
+                format!("{} values in all", data.len()),
+            ));
+        }
+        let rows = data.len() / d;
+        for (row, x) in data.chunks_exact(d).enumerate() {
+            self.check_frame(x, row)?;
+        }
+        Ok(rows)
+    }
+
+    /// Segments a whole row-major `T x d` series from a fresh state.
+    pub fn run(&mut self, data: &[f64]) -> Result<Segmentation> {
+        let rows = self.check_series(data)?;
+        self.reset();
+        let d = self.model.dim();
+        let mut probability = vec![0.0; rows];
+        let mut map_run_length = Vec::with_capacity(rows);
+        let mut changepoints = Vec::new();
+        let mut kept = 0usize;
+        self.record_retired = true;
+        for x in data.chunks_exact(d) {
+            self.absorb(x);
+            kept += self.runs.len();
+            let step = self.readout();
+            map_run_length.push(step.map_run_length);
+            changepoints.extend(step.changepoint);
+            for (start, peak) in self.retired.drain(..) {
+                probability[start] = peak;
+            }
+        }
+        self.record_retired = false;
+        let now = rows - 1;
+        for run in &self.runs {
+            probability[run.start] = if now - run.start >= self.options.lag {
+                run.peak
+            } else {
+                run.log_mass.exp()
+            };
+        }
+        probability[0] = 1.0;
+        Ok(Segmentation {
+            changepoints,
+            changepoint_probability: probability,
+            map_run_length,
+            discarded_mass: self.discarded_mass,
+            mean_run_lengths: kept as f64 / rows as f64,
+        })
+    }
+
+    /// The exact run-length posterior of a series, row-major `T x T`:
+    /// `post[(t-1) * T + r] = P(r_t = r | x_1..t)`. Always computed without pruning.
+    pub fn run_length_posterior(&self, data: &[f64]) -> Result<Vec<f64>> {
+        let rows = self.check_series(data)?;
+        let options = BocpdOptions {
+            exact: true,
+            ..self.options.clone()
+        };
+        let mut exact = Bocpd::new(self.model.clone(), options)?;
+        let d = self.model.dim();
+        let mut post = vec![0.0; rows * rows];
+        for (t, x) in data.chunks_exact(d).enumerate() {
+            exact.absorb(x);
+            let row = &mut post[t * rows..(t + 1) * rows];
+            for run in &exact.runs {
+                row[t - run.start] = run.log_mass.exp();
+            }
+        }
+        Ok(post)
+    }
+}

@@ -1,0 +1,12 @@
+//! Bayesian online changepoint detection (METHODS §2): the run-length recursion, its decision
+//! rules, and the conjugate models it runs over.
+
+mod detector;
+mod model;
+mod niw;
+mod normal_gamma;
+
+pub use detector::{Bocpd, BocpdOptions, DecisionRule, Segmentation, Step};
+pub use model::{ConjugateModel, has_hardware_fma};
+pub use niw::{NiwModel, NiwPrior};
+pub use normal_gamma::{NormalGammaModel, NormalGammaPrior};

@@ -1,0 +1,54 @@
+"""manigraph: manipulation graphs from multimodal haptic demonstrations.
+
+The numerics live in the Rust core (``manigraph._core``); this package re-exports them with the
+Python-side helpers. Every error manigraph raises for bad input is a :class:`ManigraphError`,
+itself a ``ValueError``.
+"""
+
+from manigraph._core import (
+    Bocpd,
+    BocpdStep,
+    ConfigError,
+    EmptyInputError,
+    InternalError,
+    InvalidParameterError,
+    ManigraphError,
+    NiwPrior,
+    NonFiniteError,
+    NormalGammaPrior,
+    NotPositiveDefiniteError,
+    Segmentation,
+    ShapeError,
+    Standardizer,
+    __version__,
+)
+from manigraph.segmentation import (
+    ModalityPrior,
+    SegmentationConfig,
+    SegmentationResult,
+    score_events,
+    segment,
+)
+
+__all__ = [
+    "Bocpd",
+    "BocpdStep",
+    "ConfigError",
+    "EmptyInputError",
+    "InternalError",
+    "InvalidParameterError",
+    "ManigraphError",
+    "ModalityPrior",
+    "NiwPrior",
+    "NonFiniteError",
+    "NormalGammaPrior",
+    "NotPositiveDefiniteError",
+    "Segmentation",
+    "SegmentationConfig",
+    "SegmentationResult",
+    "ShapeError",
+    "Standardizer",
+    "__version__",
+    "score_events",
+    "segment",
+]

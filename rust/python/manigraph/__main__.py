@@ -1,0 +1,5 @@
+"""``python -m manigraph``: the same command line as ``manigraph``."""
+
+from manigraph.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,60 @@
+//! Conversions between numpy arrays and the core's row-major slices, with shape errors that
+//! name the argument.
+
+use manigraph_core::Error;
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+
+use crate::errors::{ShapeError, to_py};
+
+/// A float64 vector from any array-like of one dimension.
+pub fn vector(py: Python<'_>, name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+    let arr = as_float_array(py, name, obj)?;
+    let arr = arr.cast_into::<PyArray1<f64>>().map_err(|_| {
+        let ndim = obj
+            .getattr("ndim")
+            .ok()
+            .and_then(|n| n.extract::<usize>().ok());
+        ShapeError::new_err(format!(
+            "{name}: expected a 1-D array, got {}",
+            ndim.map_or("something else".to_string(), |n| format!("{n}-D"))
+        ))
+    })?;
+    Ok(arr.readonly().as_array().iter().copied().collect())
+}
+
+/// A row-major float64 matrix `(rows, cols)` from any 2-D array-like.
+pub fn matrix(
+    py: Python<'_>,
+    name: &str,
+    obj: &Bound<'_, PyAny>,
+) -> PyResult<(Vec<f64>, usize, usize)> {
+    let arr = as_float_array(py, name, obj)?;
+    let ndim: usize = arr.getattr("ndim")?.extract()?;
+    let arr = arr.cast_into::<PyArray2<f64>>().map_err(|_| {
+        ShapeError::new_err(format!("{name}: expected a 2-D array (T, d), got {ndim}-D"))
+    })?;
+    let ro = arr.readonly();
+    let shape = ro.shape();
+    let (rows, cols) = (shape[0], shape[1]);
+    let data = match ro.as_slice() {
+        Ok(s) => s.to_vec(),
+        Err(_) => ro.as_array().iter().copied().collect(),
+    };
+    Ok((data, rows, cols))
+}
+
+fn as_float_array<'py>(
+    py: Python<'py>,
+    name: &str,
+    obj: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let np = py.import("numpy")?;
+    np.call_method1("asarray", (obj, "float64")).map_err(|e| {
+        to_py(Error::Shape {
+            name: name.to_string(),
+            expected: "an array of numbers".into(),
+            found: format!("something numpy cannot read as float64 ({e})"),
+        })
+    })
+}

@@ -1,0 +1,15 @@
+//! `manigraph._core`: thin pyo3 bindings over manigraph-core, one module per concept.
+
+use pyo3::prelude::*;
+
+mod arrays;
+mod bocpd;
+mod errors;
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    errors::register(m)?;
+    bocpd::register(m)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

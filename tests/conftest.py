@@ -1,0 +1,25 @@
+"""Shared fixtures: seeded piecewise-constant series with known changepoints."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+
+def piecewise(d: int, lengths, jump: float, noise: float, seed: int):
+    """A series whose mean jumps by +-jump per channel at each segment start."""
+    rng = np.random.default_rng(seed)
+    level = rng.normal(0, 1, d)
+    parts, starts, t = [], [], 0
+    for i, n in enumerate(lengths):
+        if i:
+            starts.append(t)
+            level = level + jump * rng.choice([-1.0, 1.0], d)
+        parts.append(level + noise * rng.normal(0, 1, (n, d)))
+        t += n
+    return np.vstack(parts), starts
+
+
+@pytest.fixture
+def make_piecewise():
+    return piecewise
