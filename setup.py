@@ -6,7 +6,11 @@ still imports it, so every package under the three mapped folders is found here.
 
 from setuptools import find_packages, setup
 
-ROOTS = {"manigraph": "rust/python/manigraph", "manigraph.envs": "envs", "manigraph.policies": "policies"}
+ROOTS = {
+    "manigraph": "rust/python/manigraph",
+    "manigraph.envs": "envs",
+    "manigraph.policies": "policies",
+}
 
 packages = []
 for name, folder in ROOTS.items():

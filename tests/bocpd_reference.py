@@ -5,6 +5,7 @@ every step recomputes each run's posterior from its raw window with dense linear
 from __future__ import annotations
 
 import numpy as np
+
 from scipy_free_special import gammaln
 
 
@@ -30,8 +31,11 @@ def niw_log_predictive(window: np.ndarray, x: np.ndarray, mean0, kappa0, dof0, s
     r = x - mean
     q = r @ np.linalg.solve(sigma, r)
     return float(
-        gammaln((v + d) / 2) - gammaln(v / 2) - d / 2 * np.log(v * np.pi)
-        - logdet / 2 - (v + d) / 2 * np.log1p(q / v)
+        gammaln((v + d) / 2)
+        - gammaln(v / 2)
+        - d / 2 * np.log(v * np.pi)
+        - logdet / 2
+        - (v + d) / 2 * np.log1p(q / v)
     )
 
 
@@ -48,8 +52,12 @@ def normal_gamma_log_predictive(window, x, mean0, kappa0, alpha0, beta0) -> floa
     s2 = beta * (kappa + 1) / (alpha * kappa)
     z = (x - mean) ** 2 / (nu * s2)
     return float(
-        np.sum(gammaln((nu + 1) / 2) - gammaln(nu / 2) - 0.5 * np.log(nu * np.pi * s2)
-               - (nu + 1) / 2 * np.log1p(z))
+        np.sum(
+            gammaln((nu + 1) / 2)
+            - gammaln(nu / 2)
+            - 0.5 * np.log(nu * np.pi * s2)
+            - (nu + 1) / 2 * np.log1p(z)
+        )
     )
 
 

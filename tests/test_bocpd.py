@@ -7,16 +7,17 @@ import time
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import manigraph as mg
+
 from bocpd_reference import (
     exact_posterior,
     niw_log_predictive,
     normal_gamma_log_predictive,
 )
 from conftest import piecewise
-from hypothesis import given, settings
-from hypothesis import strategies as st
-
-import manigraph as mg
 
 
 def niw_reference(prior: mg.NiwPrior, data: np.ndarray, hazard: float) -> np.ndarray:
@@ -40,11 +41,15 @@ def test_exact_posterior_matches_numpy_reference(d):
 def test_diagonal_model_matches_numpy_reference():
     d = 3
     data, _ = piecewise(d, [20, 20], 2.0, 0.5, seed=4)
-    prior = mg.NormalGammaPrior(mean=np.zeros(d), kappa=0.3, alpha=2.0, beta=np.array([0.5, 1.0, 2.0]))
+    prior = mg.NormalGammaPrior(
+        mean=np.zeros(d), kappa=0.3, alpha=2.0, beta=np.array([0.5, 1.0, 2.0])
+    )
     ours = mg.Bocpd(prior, hazard=0.05).run_length_posterior(data)
 
     def lp(window, x):
-        return normal_gamma_log_predictive(window, x, prior.mean, prior.kappa, prior.alpha, prior.beta)
+        return normal_gamma_log_predictive(
+            window, x, prior.mean, prior.kappa, prior.alpha, prior.beta
+        )
 
     np.testing.assert_allclose(ours, exact_posterior(data, lp, 0.05), atol=1e-10, rtol=1e-8)
 

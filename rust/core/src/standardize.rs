@@ -95,7 +95,9 @@ mod tests {
 
     #[test]
     fn standardised_channels_have_zero_mean_unit_variance() {
-        let data: Vec<f64> = (0..200).flat_map(|i| [i as f64, 5.0, -(i as f64) * 3.0]).collect();
+        let data: Vec<f64> = (0..200)
+            .flat_map(|i| [i as f64, 5.0, -(i as f64) * 3.0])
+            .collect();
         let s = Standardizer::fit(&data, 3).unwrap();
         let mut x = data.clone();
         s.transform(&mut x).unwrap();
@@ -107,15 +109,24 @@ mod tests {
                 let v = col.iter().map(|v| v * v).sum::<f64>() / 200.0;
                 assert!((v - 1.0).abs() < 1e-12);
             } else {
-                assert!(col.iter().all(|v| *v == 0.0), "a constant channel is only centred");
+                assert!(
+                    col.iter().all(|v| *v == 0.0),
+                    "a constant channel is only centred"
+                );
             }
         }
     }
 
     #[test]
     fn bad_series_are_rejected() {
-        assert!(matches!(Standardizer::fit(&[], 2), Err(Error::Empty { .. })));
-        assert!(matches!(Standardizer::fit(&[1.0; 3], 2), Err(Error::Shape { .. })));
+        assert!(matches!(
+            Standardizer::fit(&[], 2),
+            Err(Error::Empty { .. })
+        ));
+        assert!(matches!(
+            Standardizer::fit(&[1.0; 3], 2),
+            Err(Error::Shape { .. })
+        ));
         assert!(matches!(
             Standardizer::fit(&[1.0, f64::NAN, 0.0, 1.0], 2),
             Err(Error::NonFinite { row: 0, col: 1, .. })

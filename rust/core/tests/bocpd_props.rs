@@ -11,7 +11,13 @@ use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, Normal};
 
-fn piecewise(d: usize, lengths: &[usize], jump: f64, noise: f64, seed: u64) -> (Vec<f64>, Vec<usize>) {
+fn piecewise(
+    d: usize,
+    lengths: &[usize],
+    jump: f64,
+    noise: f64,
+    seed: u64,
+) -> (Vec<f64>, Vec<usize>) {
     let mut rng = StdRng::seed_from_u64(seed);
     let n = Normal::new(0.0, 1.0).unwrap();
     let mut data = Vec::new();
@@ -86,7 +92,9 @@ fn naive_log_predictive(prior: &NiwPrior, run: &[&[f64]], x: &[f64]) -> f64 {
     let q: f64 = z.iter().map(|v| v * v).sum();
     let logdet: f64 = (0..d).map(|i| 2.0 * l[i * d + i].ln()).sum();
     let df = d as f64;
-    ln_gamma(0.5 * (v + df)) - ln_gamma(0.5 * v) - 0.5 * df * (v * std::f64::consts::PI).ln()
+    ln_gamma(0.5 * (v + df))
+        - ln_gamma(0.5 * v)
+        - 0.5 * df * (v * std::f64::consts::PI).ln()
         - 0.5 * logdet
         - 0.5 * (v + df) * (q / v).ln_1p()
 }
@@ -120,13 +128,24 @@ fn fused_kernel_matches_naive_predictive() {
 fn recovers_mean_changes_at_d50_without_false_positives() {
     let (data, truth) = piecewise(50, &[120, 80, 150, 60, 100], 0.5, 0.3, 11);
     let seg = niw(50, BocpdOptions::default()).run(&data).unwrap();
-    assert_eq!(seg.changepoints.len(), truth.len(), "{:?} vs {truth:?}", seg.changepoints);
+    assert_eq!(
+        seg.changepoints.len(),
+        truth.len(),
+        "{:?} vs {truth:?}",
+        seg.changepoints
+    );
     for (c, t) in seg.changepoints.iter().zip(&truth) {
         assert!(c.abs_diff(*t) <= 5, "{c} vs {t}");
     }
     // A stationary series at d = 50 must not fire.
     let (flat, _) = piecewise(50, &[600], 0.0, 0.3, 12);
-    assert!(niw(50, BocpdOptions::default()).run(&flat).unwrap().changepoints.is_empty());
+    assert!(
+        niw(50, BocpdOptions::default())
+            .run(&flat)
+            .unwrap()
+            .changepoints
+            .is_empty()
+    );
 }
 
 #[test]
@@ -173,7 +192,10 @@ fn bad_frames_are_rejected_with_their_position() {
     assert!(matches!(
         Bocpd::new(
             NiwModel::new(NiwPrior::default_for(3).unwrap()),
-            BocpdOptions { hazard: 1.0, ..BocpdOptions::default() }
+            BocpdOptions {
+                hazard: 1.0,
+                ..BocpdOptions::default()
+            }
         ),
         Err(Error::InvalidParameter { .. })
     ));
@@ -183,7 +205,10 @@ fn bad_frames_are_rejected_with_their_position() {
 fn diagonal_model_segments_too() {
     let (data, truth) = piecewise(26, &[100, 100, 100], 0.6, 0.3, 9);
     let model = NormalGammaModel::new(NormalGammaPrior::default_for(26).unwrap());
-    let seg = Bocpd::new(model, BocpdOptions::default()).unwrap().run(&data).unwrap();
+    let seg = Bocpd::new(model, BocpdOptions::default())
+        .unwrap()
+        .run(&data)
+        .unwrap();
     assert_eq!(seg.changepoints.len(), 2, "{:?}", seg.changepoints);
     for (c, t) in seg.changepoints.iter().zip(&truth) {
         assert!(c.abs_diff(*t) <= 5);

@@ -32,7 +32,9 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     t0 = _stage(f"loading {'bundled demonstration' if args.input is None else args.input}")
     demo = bundled_demonstration() if args.input is None else load_demonstration(args.input)
-    config = SegmentationConfig() if args.config is None else SegmentationConfig.from_toml(args.config)
+    config = (
+        SegmentationConfig() if args.config is None else SegmentationConfig.from_toml(args.config)
+    )
     available = [m for m in config.modalities if m in demo.signals]
     if not available:
         raise ManigraphError(
@@ -120,9 +122,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/demo", help="run folder (default: runs/demo)")
     p.add_argument("--input", default=None, help="a demonstration .npz (default: bundled)")
     p.add_argument("--config", default=None, help="a segmentation TOML config")
-    p.add_argument(
-        "--window", type=int, default=10, help="event tolerance in frames (default: 10)"
-    )
+    p.add_argument("--window", type=int, default=10, help="event tolerance in frames (default: 10)")
     p.set_defaults(func=run)
     return parser
 

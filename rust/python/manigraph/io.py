@@ -14,6 +14,7 @@ import contextlib
 import json
 import os
 import tempfile
+import zipfile
 from collections.abc import Iterator
 from importlib import resources
 from pathlib import Path
@@ -67,15 +68,13 @@ def load_demonstration(path: str | Path) -> Demonstration:
             arrays = {k: data[k] for k in data.files}
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such demonstration file") from None
-    except (OSError, ValueError) as e:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
         raise ConfigError(f"{path}: not a readable .npz demonstration ({e})") from None
     names = arrays.pop("event_names", np.array([], dtype=str))
     frames = arrays.pop("event_frames", np.array([], dtype=np.int64))
     rate = int(arrays.pop("rate_hz", np.array(100)))
     if len(names) != len(frames):
-        raise ConfigError(
-            f"{path}: {len(names)} event_names but {len(frames)} event_frames"
-        )
+        raise ConfigError(f"{path}: {len(names)} event_names but {len(frames)} event_frames")
     if not arrays:
         raise EmptyInputError(f"{path}: holds no signal arrays")
     events = [(str(n), int(f)) for n, f in zip(names, frames, strict=True)]

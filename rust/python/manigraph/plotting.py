@@ -55,15 +55,25 @@ def plot_segmentation(
         top = axes[0]
         for name, f in events:
             top.annotate(
-                name, (f / rate_hz, 1.0), xycoords=("data", "axes fraction"),
-                rotation=90, fontsize=6, va="bottom", ha="center", color="0.3",
+                name,
+                (f / rate_hz, 1.0),
+                xycoords=("data", "axes fraction"),
+                rotation=90,
+                fontsize=6,
+                va="bottom",
+                ha="center",
+                color="0.3",
             )
     if posterior is not None:
         ax = axes[-1]
         img = np.where(posterior.T > 0, posterior.T, np.nan)
         ax.imshow(
-            img, origin="lower", aspect="auto", cmap="Greys",
-            norm=LogNorm(vmin=1e-6, vmax=1.0), extent=(0, frames / rate_hz, 0, frames),
+            img,
+            origin="lower",
+            aspect="auto",
+            cmap="Greys",
+            norm=LogNorm(vmin=1e-6, vmax=1.0),
+            extent=(0, frames / rate_hz, 0, frames),
             interpolation="nearest",
         )
         if map_run_length is not None:

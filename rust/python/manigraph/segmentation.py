@@ -250,7 +250,9 @@ def build_prior(
     if config.model == "full":
         if dof <= d + 1:
             raise ConfigError(f"dof = {dof}: must be > d + 1 = {d + 1} for a finite E[Sigma]")
-        return NiwPrior(mean=mean, kappa=config.kappa, dof=dof, scale=np.diag(variance * (dof - d - 1)))
+        return NiwPrior(
+            mean=mean, kappa=config.kappa, dof=dof, scale=np.diag(variance * (dof - d - 1))
+        )
     alpha = 3.0 if config.dof is None else 0.5 * (dof - d + 1)
     return NormalGammaPrior(mean=mean, kappa=config.kappa, alpha=alpha, beta=variance * (alpha - 1))
 

@@ -1,9 +1,7 @@
 //! Python classes for BOCPD: the two priors, the detector, its step and its segmentation.
 
 use manigraph_core::Error;
-use manigraph_core::bocpd::{
-    self as core, BocpdOptions, DecisionRule, NiwModel, NormalGammaModel,
-};
+use manigraph_core::bocpd::{self as core, BocpdOptions, DecisionRule, NiwModel, NormalGammaModel};
 use manigraph_core::standardize;
 use numpy::{IntoPyArray, PyArray1, PyArray2};
 use pyo3::prelude::*;
@@ -85,7 +83,12 @@ impl PyNiwPrior {
 }
 
 /// Independent Normal-Gamma prior per channel (the diagonal model).
-#[pyclass(module = "manigraph", name = "NormalGammaPrior", frozen, from_py_object)]
+#[pyclass(
+    module = "manigraph",
+    name = "NormalGammaPrior",
+    frozen,
+    from_py_object
+)]
 #[derive(Clone)]
 pub struct PyNormalGammaPrior {
     inner: core::NormalGammaPrior,
@@ -204,7 +207,12 @@ impl PySegmentation {
     /// Per frame, the most probable run length.
     #[getter]
     fn map_run_length<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i64>> {
-        let v: Vec<i64> = self.inner.map_run_length.iter().map(|&c| c as i64).collect();
+        let v: Vec<i64> = self
+            .inner
+            .map_run_length
+            .iter()
+            .map(|&c| c as i64)
+            .collect();
         v.into_pyarray(py)
     }
     /// Posterior mass discarded by pruning over the series.
@@ -370,7 +378,8 @@ impl PyBocpd {
     #[pyo3(name = "run")]
     fn run_series(&mut self, py: Python<'_>, x: &Bound<'_, PyAny>) -> PyResult<PySegmentation> {
         let data = self.series(py, x)?;
-        let inner = with_detector!(&mut self.detector, d => py.detach(|| guarded(|| d.run(&data))))?;
+        let inner =
+            with_detector!(&mut self.detector, d => py.detach(|| guarded(|| d.run(&data))))?;
         Ok(PySegmentation { inner })
     }
 

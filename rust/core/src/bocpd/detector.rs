@@ -341,7 +341,11 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
         let now = self.t;
         let grace = self.options.lag.max(1);
         let floor_at = |start: usize| {
-            if now - start < grace { cap_floor } else { floor }
+            if now - start < grace {
+                cap_floor
+            } else {
+                floor
+            }
         };
         // Ties at the floor could keep more than `cap`: the budget counts them out, newest first.
         let mut budget = self.options.max_run_lengths.unwrap_or(usize::MAX);
@@ -366,7 +370,8 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
             }
         }
         let mut flags = keep.iter();
-        self.runs.retain(|_| *flags.next().expect("one flag per run"));
+        self.runs
+            .retain(|_| *flags.next().expect("one flag per run"));
         self.keep_flags = keep;
         if dropped > 0.0 {
             self.discarded_mass += dropped;

@@ -124,7 +124,7 @@ fn cholesky_packed(a: &[f64], d: usize) -> Result<Vec<f64>> {
         for k in 0..j {
             diag -= l[j * d + k] * l[j * d + k];
         }
-        if !(diag > 0.0) || !diag.is_finite() {
+        if diag.is_nan() || diag <= 0.0 || !diag.is_finite() {
             return Err(Error::NotPositiveDefinite {
                 name: "scale".into(),
                 reason: format!("not positive definite (pivot {j} is {diag:e})"),
@@ -209,7 +209,8 @@ impl NiwModel {
             let v = self.prior.dof + m - d + 1.0;
             let c = (kappa + 1.0) / (kappa * v);
             self.log_const.push(
-                ln_gamma(0.5 * (v + d)) - ln_gamma(0.5 * v)
+                ln_gamma(0.5 * (v + d))
+                    - ln_gamma(0.5 * v)
                     - 0.5 * d * (v * std::f64::consts::PI).ln()
                     - 0.5 * d * c.ln(),
             );
@@ -380,7 +381,11 @@ mod tests {
         let mut a = vec![0.0; d * d];
         for i in 0..d {
             for j in 0..d {
-                a[i * d + j] = if i == j { 2.0 + i as f64 } else { 0.3 / (1 + i + j) as f64 };
+                a[i * d + j] = if i == j {
+                    2.0 + i as f64
+                } else {
+                    0.3 / (1 + i + j) as f64
+                };
             }
         }
         let mut chol = cholesky_packed(&a, d).unwrap();

@@ -42,11 +42,7 @@ impl NormalGammaPrior {
         }
         check_finite("beta", &beta, d, 0)?;
         if let Some(j) = beta.iter().position(|b| *b <= 0.0) {
-            return Err(Error::invalid(
-                format!("beta[{j}]"),
-                beta[j],
-                "must be > 0",
-            ));
+            return Err(Error::invalid(format!("beta[{j}]"), beta[j], "must be > 0"));
         }
         Ok(Self {
             mean,
@@ -183,13 +179,18 @@ impl ConjugateModel for NormalGammaModel {
         let (mean, rest) = slot.split_at_mut(d);
         let (beta, rest) = rest.split_at_mut(d);
         let ln_beta_sum = rest[0];
-        let s = sum_ln_1p(mean.iter_mut().zip(beta.iter_mut()).zip(x).map(|((mi, bi), xi)| {
-            let w = xi - *mi;
-            let y = half_ratio * w * w / *bi;
-            *bi *= 1.0 + y;
-            *mi += w / (kappa + 1.0);
-            y
-        }));
+        let s = sum_ln_1p(
+            mean.iter_mut()
+                .zip(beta.iter_mut())
+                .zip(x)
+                .map(|((mi, bi), xi)| {
+                    let w = xi - *mi;
+                    let y = half_ratio * w * w / *bi;
+                    *bi *= 1.0 + y;
+                    *mi += w / (kappa + 1.0);
+                    y
+                }),
+        );
         rest[0] = ln_beta_sum + s;
         d as f64 * self.log_constant(n) - 0.5 * ln_beta_sum - (alpha + 0.5) * s
     }

@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# The whole test suite, as CI runs it: Rust formatting, clippy and tests; the Python package
+# built from its sdist into a wheel and installed; ruff; pytest against the installed package.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PYTHON:-python3}
+
+step() { printf '\n==> %s\n' "$*"; }
+
+step "cargo fmt --check"
+cargo fmt --all --check
+
+step "cargo clippy -D warnings"
+cargo clippy --workspace --all-targets --locked -- -D warnings
+
+step "cargo test"
+cargo test --workspace --locked
+
+step "build the sdist, then the wheel from it, and install it with the test tools"
+rm -rf target/dist
+"$PY" -m pip install -q --disable-pip-version-check build
+"$PY" -m build --sdist --outdir target/dist .
+sdist=$(ls target/dist/manigraph-*.tar.gz)
+"$PY" -m pip install -q --disable-pip-version-check --force-reinstall "manigraph[test] @ file://$PWD/$sdist"
+
+step "ruff"
+"$PY" -m ruff check .
+"$PY" -m ruff format --check .
+
+step "pytest (the installed package, not the checkout)"
+cd tests
+"$PY" -m pytest -q -p no:cacheprovider
