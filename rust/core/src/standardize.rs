@@ -26,7 +26,7 @@ impl Standardizer {
                 what: "the series (no frames)".into(),
             });
         }
-        if data.len() % d != 0 {
+        if !data.len().is_multiple_of(d) {
             return Err(Error::shape(
                 "X",
                 format!("rows of {d} values"),
@@ -73,7 +73,7 @@ impl Standardizer {
     /// `(x - mean) / std` per channel, in place on a row-major series.
     pub fn transform(&self, data: &mut [f64]) -> Result<()> {
         let d = self.mean.len();
-        if data.len() % d != 0 {
+        if !data.len().is_multiple_of(d) {
             return Err(Error::shape(
                 "X",
                 format!("rows of {d} values"),

@@ -8,7 +8,10 @@
 use crate::error::{Error, Result, check_finite};
 use crate::special::log_sum_exp;
 
-use super::model::ConjugateModel;
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+
+use super::model::{ConjugateModel, LANES, Lanes};
 
 /// Values this large overflow the squared deviations of any model: they are rejected rather
 /// than silently turning the posterior into NaN.
@@ -141,8 +144,15 @@ pub struct Bocpd<M> {
     options: BocpdOptions,
     log_hazard: f64,
     log_continue: f64,
-    arena: Vec<f64>,
-    free_slots: Vec<usize>,
+    /// Blocks of `LANES` runs; slot `s` is lane `s % LANES` of block `s / LANES`.
+    arena: Vec<Lanes>,
+    /// Per slot, the observation count of the run it holds (None: free).
+    slot_count: Vec<Option<usize>>,
+    slot_log_predictive: Vec<f64>,
+    /// Runs per block, so that empty blocks are skipped.
+    block_runs: Vec<usize>,
+    /// Free slots, lowest first, which keeps the runs packed into few blocks.
+    free_slots: BinaryHeap<Reverse<usize>>,
     runs: Vec<Run>,
     t: usize,
     last_changepoint: usize,
@@ -163,7 +173,10 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
             log_continue: (-options.hazard).ln_1p(),
             options,
             arena: Vec::new(),
-            free_slots: Vec::new(),
+            slot_count: Vec::new(),
+            slot_log_predictive: Vec::new(),
+            block_runs: Vec::new(),
+            free_slots: BinaryHeap::new(),
             runs: Vec::new(),
             t: 0,
             last_changepoint: 0,
@@ -212,24 +225,49 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
         self.runs.clear();
         self.free_slots.clear();
         self.arena.clear();
+        self.slot_count.clear();
+        self.slot_log_predictive.clear();
+        self.block_runs.clear();
         self.t = 0;
         self.last_changepoint = 0;
         self.discarded_mass = 0.0;
         self.retired.clear();
     }
 
+    /// Takes the lowest free slot, adding a block when none is free. The slot still holds a
+    /// stale run: the next block pass restarts it from the prior (`fresh`).
     fn allocate_slot(&mut self) -> usize {
-        if let Some(s) = self.free_slots.pop() {
-            return s;
+        if self.free_slots.is_empty() {
+            let first = self.slot_count.len();
+            self.arena
+                .resize(self.arena.len() + self.model.block_len(), Lanes::ZERO);
+            self.slot_count.resize(first + LANES, None);
+            self.slot_log_predictive.resize(first + LANES, 0.0);
+            self.block_runs.push(0);
+            self.free_slots.extend((first..first + LANES).map(Reverse));
+            // Idle lanes still take part in block updates: give them finite prior statistics.
+            for lane in 0..LANES {
+                self.write_prior_to(first + lane);
+            }
         }
-        let len = self.model.slot_len();
-        let s = self.arena.len() / len;
-        self.arena.resize(self.arena.len() + len, 0.0);
-        s
+        let Reverse(slot) = self.free_slots.pop().expect("a free slot exists");
+        self.block_runs[slot / LANES] += 1;
+        slot
     }
 
-    fn slot_mut(arena: &mut [f64], slot: usize, len: usize) -> &mut [f64] {
-        &mut arena[slot * len..(slot + 1) * len]
+    fn write_prior_to(&mut self, slot: usize) {
+        let len = self.model.block_len();
+        let block = slot / LANES;
+        self.model.write_prior(
+            &mut self.arena[block * len..(block + 1) * len],
+            slot % LANES,
+        );
+    }
+
+    fn free_slot(&mut self, slot: usize) {
+        self.slot_count[slot] = None;
+        self.block_runs[slot / LANES] -= 1;
+        self.free_slots.push(Reverse(slot));
     }
 
     fn check_frame(&self, x: &[f64], row: usize) -> Result<()> {
@@ -261,29 +299,42 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
 
     fn absorb(&mut self, x: &[f64]) {
         let t = self.t;
-        let len = self.model.slot_len();
+        // The hypothesis that x starts a run joins the block pass as a run with no observations.
+        let new_slot = self.allocate_slot();
+        self.slot_count[new_slot] = Some(0);
+        for run in &self.runs {
+            self.slot_count[run.slot] = Some(t - run.start);
+        }
+        let len = self.model.block_len();
+        let mut counts = [None; LANES];
+        let mut out = [0.0; LANES];
+        for (b, &n_runs) in self.block_runs.iter().enumerate() {
+            if n_runs == 0 {
+                continue;
+            }
+            counts.copy_from_slice(&self.slot_count[b * LANES..(b + 1) * LANES]);
+            let fresh = (new_slot / LANES == b).then_some(new_slot % LANES);
+            let block = &mut self.arena[b * len..(b + 1) * len];
+            self.model
+                .predict_and_absorb(block, &counts, fresh, x, &mut out);
+            self.slot_log_predictive[b * LANES..(b + 1) * LANES].copy_from_slice(&out);
+        }
         if t == 0 {
-            let slot = self.allocate_slot();
-            let s = Self::slot_mut(&mut self.arena, slot, len);
-            self.model.write_prior(s);
-            self.model.predict_and_absorb(s, 0, x);
             self.runs.push(Run {
                 start: 0,
-                slot,
+                slot: new_slot,
                 log_mass: 0.0,
                 peak: 0.0,
             });
             self.t = 1;
             return;
         }
-        // Growth: every run continues and absorbs x. Masses were normalised last step.
+        // Growth: every run continues. Changepoint: x starts a new run, from the whole previous
+        // mass (normalised to 1) times the hazard.
         for run in &mut self.runs {
-            let s = Self::slot_mut(&mut self.arena, run.slot, len);
-            let lp = self.model.predict_and_absorb(s, t - run.start, x);
-            run.log_mass += self.log_continue + lp;
+            run.log_mass += self.log_continue + self.slot_log_predictive[run.slot];
         }
-        // Changepoint: x starts a new run, from the whole previous mass times the hazard.
-        let new_log_mass = self.log_hazard + self.model.prior_log_predictive(x);
+        let new_log_mass = self.log_hazard + self.slot_log_predictive[new_slot];
         let log_z = log_sum_exp(
             self.runs
                 .iter()
@@ -294,21 +345,16 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
             run.log_mass -= log_z;
         }
         let mut new_log_mass = new_log_mass - log_z;
-        let mut keep_new = true;
-        if !self.options.exact {
-            keep_new = self.prune(&mut new_log_mass);
-        }
+        let keep_new = self.options.exact || self.prune(&mut new_log_mass);
         if keep_new {
-            let slot = self.allocate_slot();
-            let s = Self::slot_mut(&mut self.arena, slot, len);
-            self.model.write_prior(s);
-            self.model.predict_and_absorb(s, 0, x);
             self.runs.push(Run {
                 start: t,
-                slot,
+                slot: new_slot,
                 log_mass: new_log_mass,
                 peak: 0.0,
             });
+        } else {
+            self.free_slot(new_slot);
         }
         self.t += 1;
     }
@@ -363,7 +409,9 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
                 *flag = true;
             } else {
                 dropped += run.log_mass.exp();
-                self.free_slots.push(run.slot);
+                self.slot_count[run.slot] = None;
+                self.block_runs[run.slot / LANES] -= 1;
+                self.free_slots.push(Reverse(run.slot));
                 if self.record_retired {
                     self.retired.push((run.start, run.peak));
                 }
@@ -447,7 +495,7 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
                 what: "the series (no frames)".into(),
             });
         }
-        if data.len() % d != 0 {
+        if !data.len().is_multiple_of(d) {
             return Err(Error::shape(
                 "X",
                 format!("rows of {d} values"),

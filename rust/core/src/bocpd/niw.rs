@@ -14,7 +14,8 @@
 use crate::error::{Error, Result, check_finite};
 use crate::special::ln_gamma;
 
-use super::model::{ConjugateModel, Fma, HardwareFma, SoftwareFma};
+use super::model::{ConjugateModel, LANES, Lanes, Simd, detect_simd};
+use super::simd::{self, Vector};
 
 /// Normal-Inverse-Wishart prior `NIW(mean, kappa, dof, scale)` over a d-dimensional mean and
 /// covariance. `E[Sigma] = scale / (dof - d - 1)` for `dof > d + 1`.
@@ -149,18 +150,17 @@ fn cholesky_packed(a: &[f64], d: usize) -> Result<Vec<f64>> {
     Ok(packed)
 }
 
-/// The NIW observation model for BOCPD: per-run slots hold `[mean (d) | 1/L_kk (d) |
-/// log det Psi (1) | L packed by columns (d(d+1)/2)]`.
+/// The NIW observation model for BOCPD: a block holds, for `LANES` runs at once,
+/// `[mean (d) | 1/L_kk (d) | log det Psi (1) | L packed by columns (d(d+1)/2)]`.
 #[derive(Debug, Clone)]
 pub struct NiwModel {
     prior: NiwPrior,
     prior_slot: Vec<f64>,
-    /// Whether the prior scale is diagonal, which makes the prior predictive O(d).
-    diagonal_prior: bool,
     /// `log_const[n]`: the part of the log predictive that depends only on the run's count n.
     log_const: Vec<f64>,
-    scratch: Vec<f64>,
-    hardware_fma: bool,
+    /// The residuals `x - mean` of a block's runs, then their partial forward solves.
+    scratch: Vec<Lanes>,
+    simd: Simd,
 }
 
 impl NiwModel {
@@ -185,15 +185,12 @@ impl NiwModel {
         };
         slot.push(logdet);
         slot.extend_from_slice(&chol);
-        let diagonal_prior =
-            (0..d).all(|i| (0..d).all(|j| i == j || prior.scale[i * d + j] == 0.0));
         Self {
             prior,
             prior_slot: slot,
-            diagonal_prior,
             log_const: Vec::new(),
-            scratch: vec![0.0; d],
-            hardware_fma: super::model::has_hardware_fma(),
+            scratch: vec![Lanes::ZERO; d],
+            simd: detect_simd(),
         }
     }
 
@@ -235,133 +232,207 @@ impl ConjugateModel for NiwModel {
         self.prior.dim()
     }
 
-    fn slot_len(&self) -> usize {
+    fn block_len(&self) -> usize {
         slot_len(self.prior.dim())
     }
 
-    fn write_prior(&self, slot: &mut [f64]) {
-        slot.copy_from_slice(&self.prior_slot);
-    }
-
-    fn prior_log_predictive(&mut self, x: &[f64]) -> f64 {
-        let d = self.prior.dim();
-        let kappa = self.prior.kappa;
-        let b0 = (kappa + 1.0) / kappa;
-        let (mean, rest) = self.prior_slot.split_at(d);
-        let (inv_diag, rest) = rest.split_at(d);
-        let logdet = rest[0];
-        let chol = &rest[1..];
-        let q = if self.diagonal_prior {
-            x.iter()
-                .zip(mean)
-                .zip(inv_diag)
-                .map(|((xi, mi), il)| {
-                    let z = (xi - mi) * il;
-                    z * z
-                })
-                .sum::<f64>()
-        } else {
-            let w = &mut self.scratch;
-            for i in 0..d {
-                w[i] = x[i] - mean[i];
-            }
-            forward_solve_norm2(w, inv_diag, chol)
-        };
-        let u = (q / b0).ln_1p();
-        self.log_predictive(0, logdet, u)
-    }
-
-    fn predict_and_absorb(&mut self, slot: &mut [f64], n: usize, x: &[f64]) -> f64 {
-        let d = self.prior.dim();
-        let kappa = self.prior.kappa + n as f64;
-        let (mean, rest) = slot.split_at_mut(d);
-        let (inv_diag, rest) = rest.split_at_mut(d);
-        let (logdet, chol) = rest.split_at_mut(1);
-        let w = &mut self.scratch;
-        for i in 0..d {
-            w[i] = x[i] - mean[i];
-            mean[i] += w[i] / (kappa + 1.0);
+    fn write_prior(&self, block: &mut [Lanes], lane: usize) {
+        for (e, v) in block.iter_mut().zip(&self.prior_slot) {
+            e.0[lane] = *v;
         }
-        let b0 = (kappa + 1.0) / kappa;
-        let bd = if self.hardware_fma {
-            // SAFETY: `hardware_fma` is set only when the CPU reports AVX2 and FMA.
-            unsafe { absorb_fma(w, inv_diag, chol, b0) }
-        } else {
-            absorb::<SoftwareFma>(w, inv_diag, chol, b0)
+    }
+
+    fn predict_and_absorb(
+        &mut self,
+        block: &mut [Lanes],
+        counts: &[Option<usize>; LANES],
+        fresh: Option<usize>,
+        x: &[f64],
+        out: &mut [f64; LANES],
+    ) {
+        let d = self.prior.dim();
+        let mut kappa = Lanes::splat(self.prior.kappa);
+        for (k, n) in kappa.0.iter_mut().zip(counts) {
+            *k += n.unwrap_or(0) as f64;
+        }
+        let mut old_logdet = block[2 * d];
+        if let Some(lane) = fresh {
+            old_logdet.0[lane] = self.prior_slot[2 * d];
+        }
+        let w = &mut self.scratch;
+        let p = &self.prior_slot;
+        let u = match self.simd {
+            // SAFETY: `simd` comes from `detect_simd`, which checked these features.
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx512 => unsafe { absorb_avx512(block, w, x, kappa, fresh, p) },
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx2 => unsafe { absorb_avx2(block, w, x, kappa, fresh, p) },
+            // SAFETY: the portable vector needs no CPU feature.
+            _ => unsafe { absorb_any::<simd::Portable>(block, w, x, kappa, fresh, p) },
         };
-        let u = (bd / b0).ln();
-        let old_logdet = logdet[0];
-        logdet[0] += u;
-        self.log_predictive(n, old_logdet, u)
+        for (lane, n) in counts.iter().enumerate() {
+            if let Some(n) = *n {
+                out[lane] = self.log_predictive(n, old_logdet.0[lane], u.0[lane]);
+            }
+        }
     }
 }
 
-/// `|L^-1 w|^2` by forward substitution on a column-packed factor; overwrites `w`.
-fn forward_solve_norm2(w: &mut [f64], inv_diag: &[f64], chol: &[f64]) -> f64 {
-    let d = w.len();
-    let mut q = 0.0;
-    let mut off = 0;
-    for k in 0..d {
-        let col = &chol[off..off + d - k];
-        let z = w[k] * inv_diag[k];
-        q += z * z;
-        for (wi, li) in w[k + 1..].iter_mut().zip(&col[1..]) {
-            *wi -= z * li;
-        }
-        off += d - k;
-    }
-    q
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+unsafe fn absorb_avx512(
+    block: &mut [Lanes],
+    w: &mut [Lanes],
+    x: &[f64],
+    kappa: Lanes,
+    fresh: Option<usize>,
+    prior: &[f64],
+) -> Lanes {
+    // SAFETY: the caller checked AVX-512F and FMA.
+    unsafe { absorb_any::<simd::Avx512>(block, w, x, kappa, fresh, prior) }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn absorb_fma(w: &mut [f64], inv_diag: &mut [f64], chol: &mut [f64], b0: f64) -> f64 {
-    absorb::<HardwareFma>(w, inv_diag, chol, b0)
+unsafe fn absorb_avx2(
+    block: &mut [Lanes],
+    w: &mut [Lanes],
+    x: &[f64],
+    kappa: Lanes,
+    fresh: Option<usize>,
+    prior: &[f64],
+) -> Lanes {
+    // SAFETY: the caller checked AVX2 and FMA.
+    unsafe { absorb_any::<simd::Avx2>(block, w, x, kappa, fresh, prior) }
 }
 
-#[cfg(not(target_arch = "x86_64"))]
-unsafe fn absorb_fma(w: &mut [f64], inv_diag: &mut [f64], chol: &mut [f64], b0: f64) -> f64 {
-    absorb::<HardwareFma>(w, inv_diag, chol, b0)
+/// Picks the kernel with or without the fresh-lane reset, so blocks without one pay nothing.
+///
+/// # Safety
+/// The CPU must support `V`'s instructions.
+#[inline(always)]
+unsafe fn absorb_any<V: Vector>(
+    block: &mut [Lanes],
+    w: &mut [Lanes],
+    x: &[f64],
+    kappa: Lanes,
+    fresh: Option<usize>,
+    prior: &[f64],
+) -> Lanes {
+    unsafe {
+        match fresh {
+            Some(lane) => absorb::<V, true>(block, w, x, kappa, lane, prior),
+            None => absorb::<V, false>(block, w, x, kappa, 0, prior),
+        }
+    }
 }
 
-/// The fused forward solve and rank-one Cholesky update `L L^T += w w^T / b0`.
-/// Returns `b_d = b0 + |L^-1 w|^2`.
+/// Absorbs `x` into every run of a block: mean update, then the fused forward solve and
+/// rank-one Cholesky update `L L^T += w w^T / b0` with `w = x - mean`, `b0 = (kappa+1)/kappa`.
+/// Returns `u = ln(b_d / b0) = ln(1 + |L^-1 w|^2 / b0)` per lane, which is both the predictive's
+/// Mahalanobis term and the log-determinant increment.
 ///
 /// Column k: `z_k = w_k / L_kk`, `b_{k+1} = b_k + z_k^2`, and with `t = 1/sqrt(b_k b_{k+1})`
-/// the new column is `(b_k t) L + (z_k t) w`, while `w` loses `z_k L` for the solve. Only
-/// the cheap `w` recurrence is serial; the square root and the update of each column hang off it.
+/// the new column is `(b_k t) L + (z_k t) w`, while `w` loses `z_k L` for the solve. The column
+/// recurrence is serial, but each step of it serves all `LANES` runs of the block.
+///
+/// With `FRESH`, lane `fresh` is read as the prior (`prior` is the prior's slot, element by
+/// element) wherever the block is loaded, which restarts that lane inside the same pass.
+///
+/// # Safety
+/// The CPU must support `V`'s instructions.
 #[inline(always)]
-fn absorb<F: Fma>(w: &mut [f64], inv_diag: &mut [f64], chol: &mut [f64], b0: f64) -> f64 {
-    let d = w.len();
-    let mut b = b0;
-    let mut off = 0;
-    for k in 0..d {
-        let len = d - k;
-        let (diag, col_tail) = chol[off..off + len]
-            .split_first_mut()
-            .expect("a column holds at least its diagonal");
-        let z = w[k] * inv_diag[k];
-        let b1 = F::fma(z, z, b);
-        let t = 1.0 / (b * b1).sqrt();
-        let ic = b * t;
-        let g = z * t;
-        *diag *= b1 * t;
-        inv_diag[k] *= ic;
-        for (li, wi) in col_tail.iter_mut().zip(w[k + 1..].iter_mut()) {
-            let lo = *li;
-            let wo = *wi;
-            *wi = F::fma(-z, lo, wo);
-            *li = F::fma(g, wo, ic * lo);
-        }
-        b = b1;
-        off += len;
+unsafe fn absorb<V: Vector, const FRESH: bool>(
+    block: &mut [Lanes],
+    w: &mut [Lanes],
+    x: &[f64],
+    kappa: Lanes,
+    fresh: usize,
+    prior: &[f64],
+) -> Lanes {
+    let d = x.len();
+    let (mean, rest) = block.split_at_mut(d);
+    let (inv_diag, rest) = rest.split_at_mut(d);
+    let (logdet, chol) = rest.split_at_mut(1);
+    let (p_mean, p_rest) = prior.split_at(d);
+    let (p_inv, p_rest) = p_rest.split_at(d);
+    let (p_logdet, p_chol) = p_rest.split_at(1);
+    // SAFETY (for every `ld`): the caller guarantees V's CPU features.
+    let ld = |v: &Lanes, p: f64| unsafe {
+        let x = V::load(v);
+        if FRESH { x.with_lane(fresh, p) } else { x }
+    };
+    if FRESH {
+        logdet[0].0[fresh] = p_logdet[0];
     }
-    b
+    unsafe {
+        let one = V::splat(1.0);
+        let kappa = V::load(&kappa);
+        let kp1 = kappa.add(one);
+        let inv_kp1 = one.div(kp1);
+        for (((wi, mi), xi), pm) in w.iter_mut().zip(mean.iter_mut()).zip(x).zip(p_mean) {
+            let m = ld(mi, *pm);
+            let r = V::splat(*xi).sub(m);
+            r.store(wi);
+            r.fma(inv_kp1, m).store(mi);
+        }
+        let b0 = kp1.div(kappa);
+        let zero = V::splat(0.0);
+        let mut b = b0;
+        let mut off = 0;
+        for k in 0..d {
+            let len = d - k;
+            let (diag, col) = chol[off..off + len]
+                .split_first_mut()
+                .expect("a column holds at least its diagonal");
+            let (p_diag, p_col) = p_chol[off..off + len]
+                .split_first()
+                .expect("a column holds at least its diagonal");
+            let inv_k = ld(&inv_diag[k], p_inv[k]);
+            let z = V::load(&w[k]).mul(inv_k);
+            let b1 = z.fma(z, b);
+            let t = one.div(b.mul(b1).sqrt());
+            let ic = b.mul(t);
+            let g = z.mul(t);
+            let neg_z = zero.sub(z);
+            ld(diag, *p_diag).mul(b1.mul(t)).store(diag);
+            inv_k.mul(ic).store(&mut inv_diag[k]);
+            for ((li, wi), pl) in col.iter_mut().zip(w[k + 1..].iter_mut()).zip(p_col) {
+                let lo = ld(li, *pl);
+                let wo = V::load(wi);
+                neg_z.fma(lo, wo).store(wi);
+                g.fma(wo, ic.mul(lo)).store(li);
+            }
+            b = b1;
+            off += len;
+        }
+        let mut ratio = Lanes::ZERO;
+        b.div(b0).store(&mut ratio);
+        let u = ratio.map(f64::ln);
+        logdet[0] = logdet[0] + u;
+        u
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `|L^-1 w|^2` by forward substitution on a column-packed factor; overwrites `w`.
+    fn forward_solve_norm2(w: &mut [f64], inv_diag: &[f64], chol: &[f64]) -> f64 {
+        let d = w.len();
+        let mut q = 0.0;
+        let mut off = 0;
+        for k in 0..d {
+            let z = w[k] * inv_diag[k];
+            q += z * z;
+            for (wi, li) in w[k + 1..].iter_mut().zip(&chol[off + 1..off + d - k]) {
+                *wi -= z * li;
+            }
+            off += d - k;
+        }
+        q
+    }
 
     fn dense_from_packed(packed: &[f64], d: usize) -> Vec<f64> {
         let mut l = vec![0.0; d * d];
@@ -377,7 +448,7 @@ mod tests {
 
     #[test]
     fn rank_one_update_matches_refactorisation() {
-        let d = 5;
+        let d = 11;
         let mut a = vec![0.0; d * d];
         for i in 0..d {
             for j in 0..d {
@@ -388,37 +459,47 @@ mod tests {
                 };
             }
         }
-        let mut chol = cholesky_packed(&a, d).unwrap();
-        let mut inv_diag: Vec<f64> = {
-            let l = dense_from_packed(&chol, d);
-            (0..d).map(|k| 1.0 / l[k * d + k]).collect()
+        let prior = NiwPrior::new(vec![0.0; d], 0.5, d as f64 + 3.0, a.clone()).unwrap();
+        let model = NiwModel::new(prior);
+        let mut block = vec![Lanes::ZERO; model.block_len()];
+        for lane in 0..LANES {
+            model.write_prior(&mut block, lane);
+        }
+        let x: Vec<f64> = (0..d)
+            .map(|i| ((i * 7 % 5) as f64 - 2.0) * 0.4 + 0.1)
+            .collect();
+        let mut w = vec![Lanes::ZERO; d];
+        let mut kappa = Lanes::splat(0.5);
+        kappa.0[3] = 2.5; // lanes are independent: another count in another lane
+        // SAFETY: the portable vector needs no CPU feature.
+        let u = unsafe {
+            absorb::<simd::Portable, false>(&mut block, &mut w, &x, kappa, 0, &model.prior_slot)
         };
-        let w0 = [0.5, -1.0, 2.0, 0.1, -0.7];
-        let b0 = 1.7;
-        let mut w = w0.to_vec();
-        let bd = absorb::<SoftwareFma>(&mut w, &mut inv_diag, &mut chol, b0);
-        // Reference: refactorise a + w w^T / b0 and compare.
-        let mut a2 = a.clone();
-        for i in 0..d {
-            for j in 0..d {
-                a2[i * d + j] += w0[i] * w0[j] / b0;
+        for lane in [0, 3] {
+            let k = kappa.0[lane];
+            let mut a2 = a.clone();
+            for i in 0..d {
+                for j in 0..d {
+                    a2[i * d + j] += k / (k + 1.0) * x[i] * x[j];
+                }
             }
+            let expected = cholesky_packed(&a2, d).unwrap();
+            let got: Vec<f64> = block[2 * d + 1..].iter().map(|v| v.0[lane]).collect();
+            for (g, e) in got.iter().zip(&expected) {
+                assert!((g - e).abs() < 1e-12, "lane {lane}: {g} vs {e}");
+            }
+            let l = dense_from_packed(&expected, d);
+            for k in 0..d {
+                assert!((block[d + k].0[lane] - 1.0 / l[k * d + k]).abs() < 1e-12);
+            }
+            // u = ln(1 + x^T a^-1 x k/(k+1)).
+            let old = cholesky_packed(&a, d).unwrap();
+            let ld = dense_from_packed(&old, d);
+            let inv: Vec<f64> = (0..d).map(|k| 1.0 / ld[k * d + k]).collect();
+            let mut w2 = x.clone();
+            let q = forward_solve_norm2(&mut w2, &inv, &old);
+            assert!((u.0[lane] - (q * k / (k + 1.0)).ln_1p()).abs() < 1e-12);
         }
-        let expected = cholesky_packed(&a2, d).unwrap();
-        for (x, y) in chol.iter().zip(&expected) {
-            assert!((x - y).abs() < 1e-12, "{x} vs {y}");
-        }
-        let l = dense_from_packed(&expected, d);
-        for k in 0..d {
-            assert!((inv_diag[k] - 1.0 / l[k * d + k]).abs() < 1e-12);
-        }
-        // b_d - b0 is the Mahalanobis norm w^T a^-1 w: check via the solve on the old factor.
-        let mut w2 = w0.to_vec();
-        let old = cholesky_packed(&a, d).unwrap();
-        let ld = dense_from_packed(&old, d);
-        let inv: Vec<f64> = (0..d).map(|k| 1.0 / ld[k * d + k]).collect();
-        let q = forward_solve_norm2(&mut w2, &inv, &old);
-        assert!((bd - b0 - q).abs() < 1e-12);
     }
 
     #[test]

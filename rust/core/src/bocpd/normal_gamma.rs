@@ -5,7 +5,7 @@
 use crate::error::{Error, Result, check_finite};
 use crate::special::ln_gamma;
 
-use super::model::ConjugateModel;
+use super::model::{ConjugateModel, LANES, Lanes};
 use super::niw::NiwPrior;
 
 /// Per channel j: `precision_j ~ Gamma(alpha, beta_j)`, `mean_j ~ N(mean_j, 1/(kappa precision_j))`.
@@ -89,7 +89,7 @@ impl NormalGammaPrior {
     }
 }
 
-/// Slots hold `[mean (d) | beta (d) | sum_j ln beta_j (1)]`.
+/// Blocks hold, per run, `[mean (d) | beta (d) | sum_j ln beta_j (1)]`.
 #[derive(Debug, Clone)]
 pub struct NormalGammaModel {
     prior: NormalGammaPrior,
@@ -149,49 +149,52 @@ impl ConjugateModel for NormalGammaModel {
         self.prior.dim()
     }
 
-    fn slot_len(&self) -> usize {
+    fn block_len(&self) -> usize {
         2 * self.prior.dim() + 1
     }
 
-    fn write_prior(&self, slot: &mut [f64]) {
-        slot.copy_from_slice(&self.prior_slot);
+    fn write_prior(&self, block: &mut [Lanes], lane: usize) {
+        for (e, v) in block.iter_mut().zip(&self.prior_slot) {
+            e.0[lane] = *v;
+        }
     }
 
-    fn prior_log_predictive(&mut self, x: &[f64]) -> f64 {
-        let kappa = self.prior.kappa;
-        let half_ratio = kappa / (2.0 * (kappa + 1.0));
+    fn predict_and_absorb(
+        &mut self,
+        block: &mut [Lanes],
+        counts: &[Option<usize>; LANES],
+        fresh: Option<usize>,
+        x: &[f64],
+        out: &mut [f64; LANES],
+    ) {
+        if let Some(lane) = fresh {
+            self.write_prior(block, lane);
+        }
         let d = self.prior.dim();
-        let s = sum_ln_1p(
-            x.iter()
-                .zip(&self.prior.mean)
-                .zip(&self.prior.beta)
-                .map(|((xi, mi), bi)| half_ratio * (xi - mi) * (xi - mi) / bi),
-        );
-        let ln_beta_sum = self.prior_slot[2 * d];
-        d as f64 * self.log_constant(0) - 0.5 * ln_beta_sum - (self.prior.alpha + 0.5) * s
-    }
-
-    fn predict_and_absorb(&mut self, slot: &mut [f64], n: usize, x: &[f64]) -> f64 {
-        let d = self.prior.dim();
-        let kappa = self.prior.kappa + n as f64;
-        let alpha = self.prior.alpha + 0.5 * n as f64;
-        let half_ratio = kappa / (2.0 * (kappa + 1.0));
-        let (mean, rest) = slot.split_at_mut(d);
+        let (mean, rest) = block.split_at_mut(d);
         let (beta, rest) = rest.split_at_mut(d);
-        let ln_beta_sum = rest[0];
-        let s = sum_ln_1p(
-            mean.iter_mut()
-                .zip(beta.iter_mut())
-                .zip(x)
-                .map(|((mi, bi), xi)| {
-                    let w = xi - *mi;
-                    let y = half_ratio * w * w / *bi;
-                    *bi *= 1.0 + y;
-                    *mi += w / (kappa + 1.0);
-                    y
-                }),
-        );
-        rest[0] = ln_beta_sum + s;
-        d as f64 * self.log_constant(n) - 0.5 * ln_beta_sum - (alpha + 0.5) * s
+        let ln_beta_sum = &mut rest[0];
+        for (lane, n) in counts.iter().enumerate() {
+            let Some(n) = *n else { continue };
+            let kappa = self.prior.kappa + n as f64;
+            let alpha = self.prior.alpha + 0.5 * n as f64;
+            let half_ratio = kappa / (2.0 * (kappa + 1.0));
+            let s = sum_ln_1p(
+                mean.iter_mut()
+                    .zip(beta.iter_mut())
+                    .zip(x)
+                    .map(|((mi, bi), xi)| {
+                        let (m, b) = (&mut mi.0[lane], &mut bi.0[lane]);
+                        let w = xi - *m;
+                        let y = half_ratio * w * w / *b;
+                        *b *= 1.0 + y;
+                        *m += w / (kappa + 1.0);
+                        y
+                    }),
+            );
+            let old = ln_beta_sum.0[lane];
+            ln_beta_sum.0[lane] = old + s;
+            out[lane] = d as f64 * self.log_constant(n) - 0.5 * old - (alpha + 0.5) * s;
+        }
     }
 }
