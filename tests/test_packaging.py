@@ -43,6 +43,8 @@ def _stub_names() -> dict[str, set[str]]:
             }
         elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
             names[node.target.id] = set()
+        elif isinstance(node, ast.FunctionDef):
+            names[node.name] = set()
     return names
 
 

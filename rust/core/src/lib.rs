@@ -2,10 +2,13 @@
 //!
 //! - [`bocpd`]: Bayesian online changepoint detection with a joint multivariate Student-t
 //!   (Normal-Inverse-Wishart) model or independent Normal-Gamma channels.
-//! - [`standardize`]: per-modality standardisation and per-modality priors.
+//! - [`cluster`]: spectral clustering (eigengap-chosen k) and k-means++.
+//! - [`standardize`]: per-channel standardisation.
 
 pub mod bocpd;
+pub mod cluster;
 pub mod error;
+pub mod rng;
 pub mod special;
 pub mod standardize;
 

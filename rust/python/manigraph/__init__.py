@@ -19,9 +19,12 @@ from manigraph._core import (
     NotPositiveDefiniteError,
     Segmentation,
     ShapeError,
+    SpectralResult,
     Standardizer,
     __version__,
+    spectral_clustering,
 )
+from manigraph.cluster import SpectralClustering
 from manigraph.segmentation import (
     ModalityPrior,
     SegmentationConfig,
@@ -47,8 +50,11 @@ __all__ = [
     "SegmentationConfig",
     "SegmentationResult",
     "ShapeError",
+    "SpectralClustering",
+    "SpectralResult",
     "Standardizer",
     "__version__",
     "score_events",
     "segment",
+    "spectral_clustering",
 ]

@@ -123,3 +123,26 @@ class Standardizer:
     @property
     def std(self) -> NDArray[np.float64]: ...
     def transform(self, x: ArrayLike) -> NDArray[np.float64]: ...
+
+@final
+class SpectralResult:
+    @property
+    def labels(self) -> NDArray[np.int64]: ...
+    @property
+    def n_clusters(self) -> int: ...
+    @property
+    def eigenvalues(self) -> NDArray[np.float64]: ...
+    @property
+    def affinity(self) -> NDArray[np.float64]: ...
+    @property
+    def sigma(self) -> float: ...
+
+def spectral_clustering(
+    x: ArrayLike,
+    n_clusters: int | None = None,
+    sigma: float | None = None,
+    seed: int = 0,
+    min_clusters: int = 2,
+    max_clusters: int = 10,
+    n_init: int = 10,
+) -> SpectralResult: ...

@@ -4,12 +4,14 @@ use pyo3::prelude::*;
 
 mod arrays;
 mod bocpd;
+mod cluster;
 mod errors;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
     bocpd::register(m)?;
+    cluster::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -1,0 +1,7 @@
+//! Clustering for skills and modes: spectral clustering and the k-means it ends with.
+
+mod kmeans;
+mod spectral;
+
+pub use kmeans::{canonical, kmeans};
+pub use spectral::{SpectralOptions, SpectralResult, spectral_clustering};

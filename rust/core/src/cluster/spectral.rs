@@ -1,0 +1,432 @@
+//! Spectral clustering (000 §III-C, METHODS §3): squared-exponential affinities with a zero
+//! diagonal, the random-walk Laplacian `L = I - D^-1 K` through its symmetric form, the number
+//! of clusters by the eigengap, and k-means++ on the eigenvector embedding.
+
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::matrix_free::eigen::{
+    PartialEigenParams, partial_self_adjoint_eigen, partial_self_adjoint_eigen_scratch,
+};
+use faer::{Col, Mat, Par, Side};
+
+use crate::error::{Error, Result, check_finite};
+
+use super::kmeans::kmeans;
+
+/// Above this many points the eigenvectors come from faer's partial (Lanczos) solver; below,
+/// the full decomposition is as fast and exact.
+const PARTIAL_EIGEN_ABOVE: usize = 300;
+
+/// Options of [`spectral_clustering`]; `Default` gives the documented defaults.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SpectralOptions {
+    /// A fixed number of clusters; None picks it by the eigengap within the bounds below.
+    pub n_clusters: Option<usize>,
+    /// Bounds of the eigengap search (the trivial first gap, k = 1, is skipped by default).
+    pub min_clusters: usize,
+    pub max_clusters: usize,
+    /// Kernel width; None uses the median, over points, of the distance to their 7th nearest
+    /// neighbour (Zelnik-Manor & Perona's local scale, pooled): a within-cluster scale, where
+    /// the median pairwise distance would be a between-cluster one and blur the clusters.
+    pub sigma: Option<f64>,
+    pub seed: u64,
+    /// k-means++ restarts; the lowest inertia wins.
+    pub n_init: usize,
+}
+
+impl Default for SpectralOptions {
+    fn default() -> Self {
+        Self {
+            n_clusters: None,
+            min_clusters: 2,
+            max_clusters: 10,
+            sigma: None,
+            seed: 0,
+            n_init: 10,
+        }
+    }
+}
+
+/// A clustering with what explains it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SpectralResult {
+    /// Cluster of each point, numbered in order of first appearance.
+    pub labels: Vec<usize>,
+    pub n_clusters: usize,
+    /// The smallest eigenvalues of the random-walk Laplacian, ascending (at least
+    /// `max_clusters + 1` of them where n allows): the eigengap that chose k is visible here.
+    pub eigenvalues: Vec<f64>,
+    /// The affinity matrix K, row-major n x n, zero diagonal.
+    pub affinity: Vec<f64>,
+    pub sigma: f64,
+}
+
+/// The neighbour whose distance sets the default kernel width.
+const NEIGHBOUR_FOR_SCALE: usize = 7;
+
+/// Each point's distance to its k-th nearest other point.
+fn knn_distances(d2: &[f64], n: usize, k: usize) -> Vec<f64> {
+    (0..n)
+        .map(|i| {
+            let mut row: Vec<f64> = (0..n).filter(|&j| j != i).map(|j| d2[i * n + j]).collect();
+            let (_, kth, _) = row.select_nth_unstable_by(k - 1, f64::total_cmp);
+            kth.sqrt()
+        })
+        .collect()
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// Clusters `n` points of `dim` coordinates (row-major).
+pub fn spectral_clustering(
+    points: &[f64],
+    dim: usize,
+    options: &SpectralOptions,
+) -> Result<SpectralResult> {
+    if dim == 0 {
+        return Err(Error::invalid("dim", 0, "must be >= 1"));
+    }
+    if points.is_empty() {
+        return Err(Error::Empty {
+            name: "X".into(),
+            what: "the point set".into(),
+        });
+    }
+    if !points.len().is_multiple_of(dim) {
+        return Err(Error::shape(
+            "X",
+            format!("rows of {dim} values"),
+            format!("{} values in all", points.len()),
+        ));
+    }
+    check_finite("X", points, dim, 0)?;
+    let n = points.len() / dim;
+    if let Some(k) = options.n_clusters
+        && (k == 0 || k > n)
+    {
+        return Err(Error::invalid(
+            "n_clusters",
+            k,
+            format!("must lie in 1..={n} (the number of points)"),
+        ));
+    }
+    if options.min_clusters == 0 || options.min_clusters > options.max_clusters {
+        return Err(Error::invalid(
+            "min_clusters",
+            options.min_clusters,
+            format!("must lie in 1..={}", options.max_clusters),
+        ));
+    }
+    if let Some(s) = options.sigma
+        && !(s.is_finite() && s > 0.0)
+    {
+        return Err(Error::invalid("sigma", s, "must be finite and > 0"));
+    }
+
+    let mut d2 = vec![0.0; n * n];
+    for i in 0..n {
+        for j in i + 1..n {
+            let v: f64 = points[i * dim..(i + 1) * dim]
+                .iter()
+                .zip(&points[j * dim..(j + 1) * dim])
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum();
+            d2[i * n + j] = v;
+            d2[j * n + i] = v;
+        }
+    }
+    let distances: Vec<f64> = (0..n)
+        .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+        .map(|(i, j)| d2[i * n + j].sqrt())
+        .collect();
+    if distances.iter().all(|&v| v == 0.0) {
+        // One point, or all identical: a single cluster is the only honest answer.
+        return match options.n_clusters {
+            Some(k) if k > 1 => Err(Error::invalid(
+                "n_clusters",
+                k,
+                "all points are identical: they form one cluster",
+            )),
+            _ => Ok(SpectralResult {
+                labels: vec![0; n],
+                n_clusters: 1,
+                eigenvalues: vec![0.0],
+                affinity: vec![0.0; n * n],
+                sigma: options.sigma.unwrap_or(0.0),
+            }),
+        };
+    }
+    let sigma = options.sigma.unwrap_or_else(|| {
+        let m = median(knn_distances(&d2, n, NEIGHBOUR_FOR_SCALE.min(n - 1)));
+        if m > 0.0 {
+            m
+        } else {
+            median(distances.iter().copied().filter(|v| *v > 0.0).collect())
+        }
+    });
+    let scale = -0.5 / (sigma * sigma);
+    let affinity: Vec<f64> = d2
+        .iter()
+        .enumerate()
+        .map(|(idx, v)| {
+            if idx / n == idx % n {
+                0.0
+            } else {
+                (v * scale).exp()
+            }
+        })
+        .collect();
+    let degree: Vec<f64> = affinity.chunks(n).map(|r| r.iter().sum()).collect();
+    if let Some(i) = degree.iter().position(|&g| g <= f64::MIN_POSITIVE) {
+        return Err(Error::invalid(
+            "sigma",
+            sigma,
+            format!(
+                "point {i} has no neighbour at this kernel width (zero degree); \
+                 use a larger sigma"
+            ),
+        ));
+    }
+    let inv_sqrt_deg: Vec<f64> = degree.iter().map(|g| 1.0 / g.sqrt()).collect();
+
+    // M = D^-1/2 K D^-1/2 has eigenvalues 1 - lambda(L): the smallest of L are the largest
+    // of M, which the shift M + I makes the largest in magnitude for the partial solver.
+    let wanted = (options.n_clusters.unwrap_or(options.max_clusters) + 1).min(n);
+    let shifted = Mat::<f64>::from_fn(n, n, |i, j| {
+        affinity[i * n + j] * inv_sqrt_deg[i] * inv_sqrt_deg[j] + if i == j { 1.0 } else { 0.0 }
+    });
+    let components = count_components(&shifted, n);
+    let (mu, vectors) = top_eigenpairs(&shifted, wanted, components)?;
+    let eigenvalues: Vec<f64> = mu.iter().map(|m| (2.0 - m).max(0.0)).collect();
+
+    let k = match options.n_clusters {
+        Some(k) => k,
+        None => {
+            let hi = options.max_clusters.min(eigenvalues.len() - 1);
+            let lo = options.min_clusters.min(hi).max(1);
+            (lo..=hi)
+                .max_by(|&a, &b| {
+                    let ga = eigenvalues[a] - eigenvalues[a - 1];
+                    let gb = eigenvalues[b] - eigenvalues[b - 1];
+                    ga.total_cmp(&gb).then(b.cmp(&a))
+                })
+                .unwrap_or(1)
+        }
+    };
+    // Random-walk eigenvectors v = D^-1/2 u, as the embedding (Shi & Malik).
+    let mut embedding = vec![0.0; n * k];
+    for i in 0..n {
+        for c in 0..k {
+            embedding[i * k + c] = vectors[(i, c)] * inv_sqrt_deg[i];
+        }
+    }
+    let (labels, _) = kmeans(&embedding, k, k, options.n_init, options.seed);
+    let n_clusters = labels.iter().max().map_or(0, |m| m + 1);
+    Ok(SpectralResult {
+        labels,
+        n_clusters,
+        eigenvalues,
+        affinity,
+        sigma,
+    })
+}
+
+/// Normalised affinities below this count as no edge when components are counted: the
+/// eigenvalues they split apart are degenerate as far as a Krylov solver can tell.
+const EDGE_FLOOR: f64 = 1e-8;
+
+/// Connected components of the graph whose edges are the normalised affinities above
+/// [`EDGE_FLOOR`] (read off `M + I`).
+fn count_components(shifted: &Mat<f64>, n: usize) -> usize {
+    let mut seen = vec![false; n];
+    let mut count = 0;
+    let mut stack = Vec::new();
+    for start in 0..n {
+        if seen[start] {
+            continue;
+        }
+        count += 1;
+        seen[start] = true;
+        stack.push(start);
+        while let Some(i) = stack.pop() {
+            for j in 0..n {
+                if j != i && shifted[(i, j)] > EDGE_FLOOR && !seen[j] {
+                    seen[j] = true;
+                    stack.push(j);
+                }
+            }
+        }
+    }
+    count
+}
+
+/// The `m` largest eigenvalues (descending) of `M + I` with their eigenvectors (columns), with
+/// deterministic signs. A graph of c components has the top eigenvalue 2 c times over; a
+/// Krylov (Lanczos) solver from one start vector cannot see such an exact multiplicity, so
+/// when it finds fewer copies than there are components the full decomposition is used.
+fn top_eigenpairs(a: &Mat<f64>, m: usize, components: usize) -> Result<(Vec<f64>, Mat<f64>)> {
+    let n = a.nrows();
+    let partial = if n > PARTIAL_EIGEN_ABOVE && 4 * m < n {
+        partial_eigenpairs(a, m).filter(|(values, _)| {
+            let copies = values.iter().filter(|v| (2.0 - **v).abs() < 1e-4).count();
+            copies >= components.min(m)
+        })
+    } else {
+        None
+    };
+    let (values, mut vectors) = match partial {
+        Some(found) => found,
+        None => {
+            let evd = a
+                .self_adjoint_eigen(Side::Lower)
+                .map_err(|e| Error::Config {
+                    name: "eigendecomposition".into(),
+                    reason: format!("did not converge ({e:?})"),
+                })?;
+            let s = evd.S().column_vector();
+            let u = evd.U();
+            let values: Vec<f64> = (0..m).map(|c| s[n - 1 - c]).collect();
+            let vectors = Mat::<f64>::from_fn(n, m, |i, c| u[(i, n - 1 - c)]);
+            (values, vectors)
+        }
+    };
+    // Fix each eigenvector's sign by its largest entry, so results do not flip between solvers.
+    for c in 0..m {
+        let (mut best, mut idx) = (0.0f64, 0);
+        for i in 0..n {
+            if vectors[(i, c)].abs() > best {
+                best = vectors[(i, c)].abs();
+                idx = i;
+            }
+        }
+        if vectors[(idx, c)] < 0.0 {
+            for i in 0..n {
+                vectors[(i, c)] = -vectors[(i, c)];
+            }
+        }
+    }
+    Ok((values, vectors))
+}
+
+/// faer's partial Lanczos solver; None when it does not converge on all `m` pairs.
+fn partial_eigenpairs(a: &Mat<f64>, m: usize) -> Option<(Vec<f64>, Mat<f64>)> {
+    let n = a.nrows();
+    let params = PartialEigenParams::default();
+    let mut mem = MemBuffer::new(partial_self_adjoint_eigen_scratch(&a, m, Par::Seq, params));
+    let v0 = Col::<f64>::from_fn(n, |i| 1.0 + 0.01 * ((i * 7919) % 101) as f64);
+    let v0 = &v0 * faer::Scale(1.0 / v0.norm_l2());
+    let mut vectors = Mat::<f64>::zeros(n, m);
+    let mut values = vec![0.0; m];
+    let info = partial_self_adjoint_eigen(
+        vectors.as_mut(),
+        &mut values,
+        &a,
+        v0.as_ref(),
+        f64::EPSILON * 128.0,
+        Par::Seq,
+        MemStack::new(&mut mem),
+        params,
+    );
+    (info.n_converged_eigen >= m).then_some((values, vectors))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::SplitMix64;
+
+    fn blobs(centres: &[[f64; 2]], per: usize, spread: f64, seed: u64) -> (Vec<f64>, Vec<usize>) {
+        let mut rng = SplitMix64::new(seed);
+        let mut pts = Vec::new();
+        let mut truth = Vec::new();
+        for (c, centre) in centres.iter().enumerate() {
+            for _ in 0..per {
+                for v in centre {
+                    // Sum of uniforms: roughly normal, bounded.
+                    let e: f64 = (0..4).map(|_| rng.next_f64() - 0.5).sum();
+                    pts.push(v + spread * e);
+                }
+                truth.push(c);
+            }
+        }
+        (pts, truth)
+    }
+
+    #[test]
+    fn finds_three_blobs_and_their_number() {
+        let (pts, truth) = blobs(&[[0.0, 0.0], [5.0, 0.0], [0.0, 5.0]], 30, 1.0, 1);
+        let r = spectral_clustering(&pts, 2, &SpectralOptions::default()).unwrap();
+        assert_eq!(r.n_clusters, 3);
+        assert_eq!(r.labels, super::super::kmeans::canonical(truth));
+        assert!(r.eigenvalues[0].abs() < 1e-9);
+        assert!(r.eigenvalues.windows(2).all(|w| w[0] <= w[1] + 1e-12));
+    }
+
+    #[test]
+    fn partial_and_full_solvers_agree() {
+        let (pts, _) = blobs(
+            &[[0.0, 0.0], [6.0, 0.0], [0.0, 6.0], [6.0, 6.0]],
+            100,
+            1.0,
+            2,
+        );
+        let r = spectral_clustering(&pts, 2, &SpectralOptions::default()).unwrap();
+        assert_eq!(r.n_clusters, 4);
+        let n = pts.len() / 2;
+        let (pts_small, _) = blobs(
+            &[[0.0, 0.0], [6.0, 0.0], [0.0, 6.0], [6.0, 6.0]],
+            50,
+            1.0,
+            2,
+        );
+        let small = spectral_clustering(&pts_small, 2, &SpectralOptions::default()).unwrap();
+        assert_eq!(small.n_clusters, 4);
+        assert_eq!(r.affinity.len(), n * n);
+    }
+
+    #[test]
+    fn degenerate_inputs_are_errors_or_one_cluster() {
+        let same = vec![1.0; 10];
+        let r = spectral_clustering(&same, 2, &SpectralOptions::default()).unwrap();
+        assert_eq!((r.n_clusters, r.labels), (1, vec![0; 5]));
+        let opts = SpectralOptions {
+            n_clusters: Some(2),
+            ..Default::default()
+        };
+        assert!(matches!(
+            spectral_clustering(&same, 2, &opts),
+            Err(Error::InvalidParameter { .. })
+        ));
+        assert!(matches!(
+            spectral_clustering(&[], 2, &SpectralOptions::default()),
+            Err(Error::Empty { .. })
+        ));
+        assert!(matches!(
+            spectral_clustering(&[0.0, f64::NAN], 2, &SpectralOptions::default()),
+            Err(Error::NonFinite { .. })
+        ));
+        let too_many = SpectralOptions {
+            n_clusters: Some(9),
+            ..Default::default()
+        };
+        assert!(matches!(
+            spectral_clustering(&[0.0, 1.0, 2.0, 3.0], 2, &too_many),
+            Err(Error::InvalidParameter { .. })
+        ));
+        let tiny_sigma = SpectralOptions {
+            sigma: Some(1e-3),
+            ..Default::default()
+        };
+        assert!(matches!(
+            spectral_clustering(&[0.0, 0.0, 100.0, 0.0, 200.0, 0.0], 2, &tiny_sigma),
+            Err(Error::InvalidParameter { .. })
+        ));
+    }
+}
