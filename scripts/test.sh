@@ -16,12 +16,15 @@ cargo clippy --workspace --all-targets --locked -- -D warnings
 step "cargo test"
 cargo test --workspace --locked
 
-step "build the sdist, then the wheel from it, and install it with the test tools"
+step "build the sdist, then the wheel from it, and install that wheel with the test tools"
 rm -rf target/dist
-"$PY" -m pip install -q --disable-pip-version-check build
-"$PY" -m build --sdist --outdir target/dist .
-sdist=$(ls target/dist/manigraph-*.tar.gz)
-"$PY" -m pip install -q --disable-pip-version-check --force-reinstall "manigraph[test] @ file://$PWD/$sdist"
+pip_q() { "$PY" -m pip install -q --disable-pip-version-check "$@"; }
+pip_q build
+"$PY" -m build --outdir target/dist .
+wheel=$(ls target/dist/manigraph-*.whl)
+# The wheel itself, never a cached build of an older sdist at the same path.
+pip_q --force-reinstall --no-deps --no-cache-dir "$wheel"
+pip_q "$wheel[test]"
 
 step "ruff"
 "$PY" -m ruff check .
