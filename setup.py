@@ -17,4 +17,5 @@ for name, folder in ROOTS.items():
     packages.append(name)
     packages += [f"{name}.{sub}" for sub in find_packages(folder)]
 
-setup(packages=packages)
+# One abi3 wheel for every CPython >= 3.10 (pyo3's abi3-py310 feature builds for it).
+setup(packages=packages, options={"bdist_wheel": {"py_limited_api": "cp310"}})

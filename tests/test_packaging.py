@@ -63,3 +63,8 @@ def test_stub_matches_the_native_module():
 def test_everything_exported_is_documented_in_all():
     for name in manigraph.__all__:
         assert hasattr(manigraph, name)
+
+
+def test_native_module_is_built_for_the_stable_abi():
+    # One wheel serves CPython 3.10 and later (pyo3's abi3-py310).
+    assert Path(core.__file__).name == "_core.abi3.so", core.__file__
