@@ -16,6 +16,10 @@ use super::kmeans::kmeans;
 /// the full decomposition is as fast and exact.
 const PARTIAL_EIGEN_ABOVE: usize = 300;
 
+/// Convergence tolerance of the partial solver: the embedding only has to separate clusters,
+/// and the eigengap only has to be read to a few digits.
+const PARTIAL_TOLERANCE: f64 = 1e-8;
+
 /// Options of [`spectral_clustering`]; `Default` gives the documented defaults.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SpectralOptions {
@@ -130,16 +134,13 @@ pub fn spectral_clustering(
         return Err(Error::invalid("sigma", s, "must be finite and > 0"));
     }
 
+    // Row by row, both triangles: writing the mirror element instead would stride through
+    // memory a row length apart, and the cache misses cost more than the repeated arithmetic.
     let mut d2 = vec![0.0; n * n];
-    for i in 0..n {
-        for j in i + 1..n {
-            let v: f64 = points[i * dim..(i + 1) * dim]
-                .iter()
-                .zip(&points[j * dim..(j + 1) * dim])
-                .map(|(a, b)| (a - b) * (a - b))
-                .sum();
-            d2[i * n + j] = v;
-            d2[j * n + i] = v;
+    for (i, row) in d2.chunks_exact_mut(n).enumerate() {
+        let p = &points[i * dim..(i + 1) * dim];
+        for (v, q) in row.iter_mut().zip(points.chunks_exact(dim)) {
+            *v = p.iter().zip(q).map(|(a, b)| (a - b) * (a - b)).sum();
         }
     }
     let distances: Vec<f64> = (0..n)
@@ -172,14 +173,18 @@ pub fn spectral_clustering(
         }
     });
     let scale = -0.5 / (sigma * sigma);
+    clear_upper_vector_state();
+    // Zero diagonal. Below e^-700 the value is set to 0: exp would return a subnormal there,
+    // many times slower, for an affinity nothing can tell from zero.
     let affinity: Vec<f64> = d2
         .iter()
         .enumerate()
         .map(|(idx, v)| {
-            if idx / n == idx % n {
+            let e = v * scale;
+            if idx / n == idx % n || e < -700.0 {
                 0.0
             } else {
-                (v * scale).exp()
+                e.exp()
             }
         })
         .collect();
@@ -202,8 +207,8 @@ pub fn spectral_clustering(
     let shifted = Mat::<f64>::from_fn(n, n, |i, j| {
         affinity[i * n + j] * inv_sqrt_deg[i] * inv_sqrt_deg[j] + if i == j { 1.0 } else { 0.0 }
     });
-    let components = count_components(&shifted, n);
-    let (mu, vectors) = top_eigenpairs(&shifted, wanted, components)?;
+    let (mu, vectors) = top_eigenpairs(&shifted, wanted)?;
+    clear_upper_vector_state();
     let eigenvalues: Vec<f64> = mu.iter().map(|m| (2.0 - m).max(0.0)).collect();
 
     let k = match options.n_clusters {
@@ -238,65 +243,84 @@ pub fn spectral_clustering(
     })
 }
 
-/// Normalised affinities below this count as no edge when components are counted: the
-/// eigenvalues they split apart are degenerate as far as a Krylov solver can tell.
+/// Clears the upper halves of the vector registers. Code that leaves them dirty (seen after
+/// faer's kernels) makes every later SSE instruction, libm's `exp` and the k-means included,
+/// several times slower on recent Intel cores: 0.07 s became 0.2 s at n = 1000.
+fn clear_upper_vector_state() {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx") {
+        // SAFETY: AVX was detected.
+        unsafe { std::arch::x86_64::_mm256_zeroupper() };
+    }
+}
+
+/// Normalised affinities below this count as no edge when components are found: the
+/// eigenvalues such weak links split apart are degenerate as far as a Krylov solver can tell.
 const EDGE_FLOOR: f64 = 1e-8;
 
 /// Connected components of the graph whose edges are the normalised affinities above
-/// [`EDGE_FLOOR`] (read off `M + I`).
-fn count_components(shifted: &Mat<f64>, n: usize) -> usize {
+/// [`EDGE_FLOOR`] (read off `M + I`), each as its sorted point indices.
+fn components(shifted: &Mat<f64>) -> Vec<Vec<usize>> {
+    let n = shifted.nrows();
     let mut seen = vec![false; n];
-    let mut count = 0;
+    let mut out = Vec::new();
     let mut stack = Vec::new();
     for start in 0..n {
         if seen[start] {
             continue;
         }
-        count += 1;
         seen[start] = true;
         stack.push(start);
+        let mut members = Vec::new();
         while let Some(i) = stack.pop() {
+            members.push(i);
             for j in 0..n {
-                if j != i && shifted[(i, j)] > EDGE_FLOOR && !seen[j] {
+                if j != i && !seen[j] && shifted[(i, j)] > EDGE_FLOOR {
                     seen[j] = true;
                     stack.push(j);
                 }
             }
         }
+        members.sort_unstable();
+        out.push(members);
     }
-    count
+    out
 }
 
 /// The `m` largest eigenvalues (descending) of `M + I` with their eigenvectors (columns), with
-/// deterministic signs. A graph of c components has the top eigenvalue 2 c times over; a
-/// Krylov (Lanczos) solver from one start vector cannot see such an exact multiplicity, so
-/// when it finds fewer copies than there are components the full decomposition is used.
-fn top_eigenpairs(a: &Mat<f64>, m: usize, components: usize) -> Result<(Vec<f64>, Mat<f64>)> {
+/// deterministic signs. A graph of c (nearly) disconnected components has the top eigenvalue
+/// 2 about c times over, a multiplicity a Krylov solver started from one vector cannot
+/// resolve; so each component is decomposed on its own and the results merged, which is
+/// also faster.
+fn top_eigenpairs(a: &Mat<f64>, m: usize) -> Result<(Vec<f64>, Mat<f64>)> {
     let n = a.nrows();
-    let partial = if n > PARTIAL_EIGEN_ABOVE && 4 * m < n {
-        partial_eigenpairs(a, m).filter(|(values, _)| {
-            let copies = values.iter().filter(|v| (2.0 - **v).abs() < 1e-4).count();
-            copies >= components.min(m)
-        })
-    } else {
-        None
-    };
-    let (values, mut vectors) = match partial {
-        Some(found) => found,
-        None => {
-            let evd = a
-                .self_adjoint_eigen(Side::Lower)
-                .map_err(|e| Error::Config {
-                    name: "eigendecomposition".into(),
-                    reason: format!("did not converge ({e:?})"),
-                })?;
-            let s = evd.S().column_vector();
-            let u = evd.U();
-            let values: Vec<f64> = (0..m).map(|c| s[n - 1 - c]).collect();
-            let vectors = Mat::<f64>::from_fn(n, m, |i, c| u[(i, n - 1 - c)]);
-            (values, vectors)
+    let mut pairs: Vec<(f64, Vec<usize>, Vec<f64>)> = Vec::new();
+    for members in components(a) {
+        let s = members.len();
+        let sub = Mat::<f64>::from_fn(s, s, |i, j| a[(members[i], members[j])]);
+        let want = m.min(s);
+        let (values, vectors) = match (s > PARTIAL_EIGEN_ABOVE && 4 * want < s)
+            .then(|| partial_eigenpairs(&sub, want))
+            .flatten()
+        {
+            Some(found) => found,
+            None => full_eigenpairs(&sub, want)?,
+        };
+        for (c, v) in values.into_iter().enumerate() {
+            let col: Vec<f64> = (0..s).map(|i| vectors[(i, c)]).collect();
+            pairs.push((v, members.clone(), col));
         }
-    };
+    }
+    pairs.sort_by(|x, y| y.0.total_cmp(&x.0));
+    pairs.truncate(m);
+    let values: Vec<f64> = pairs.iter().map(|p| p.0).collect();
+    let mut vectors = Mat::<f64>::zeros(n, pairs.len());
+    for (c, (_, members, col)) in pairs.iter().enumerate() {
+        for (i, v) in members.iter().zip(col) {
+            vectors[(*i, c)] = *v;
+        }
+    }
+    let m = pairs.len();
     // Fix each eigenvector's sign by its largest entry, so results do not flip between solvers.
     for c in 0..m {
         let (mut best, mut idx) = (0.0f64, 0);
@@ -315,6 +339,22 @@ fn top_eigenpairs(a: &Mat<f64>, m: usize, components: usize) -> Result<(Vec<f64>
     Ok((values, vectors))
 }
 
+/// All of a small matrix's eigenpairs, the `m` largest kept (descending).
+fn full_eigenpairs(a: &Mat<f64>, m: usize) -> Result<(Vec<f64>, Mat<f64>)> {
+    let n = a.nrows();
+    let evd = a
+        .self_adjoint_eigen(Side::Lower)
+        .map_err(|e| Error::Config {
+            name: "eigendecomposition".into(),
+            reason: format!("did not converge ({e:?})"),
+        })?;
+    let s = evd.S().column_vector();
+    let u = evd.U();
+    let values: Vec<f64> = (0..m).map(|c| s[n - 1 - c]).collect();
+    let vectors = Mat::<f64>::from_fn(n, m, |i, c| u[(i, n - 1 - c)]);
+    Ok((values, vectors))
+}
+
 /// faer's partial Lanczos solver; None when it does not converge on all `m` pairs.
 fn partial_eigenpairs(a: &Mat<f64>, m: usize) -> Option<(Vec<f64>, Mat<f64>)> {
     let n = a.nrows();
@@ -329,7 +369,7 @@ fn partial_eigenpairs(a: &Mat<f64>, m: usize) -> Option<(Vec<f64>, Mat<f64>)> {
         &mut values,
         &a,
         v0.as_ref(),
-        f64::EPSILON * 128.0,
+        PARTIAL_TOLERANCE,
         Par::Seq,
         MemStack::new(&mut mem),
         params,
