@@ -22,7 +22,15 @@ pip_q() { "$PY" -m pip install -q --disable-pip-version-check "$@"; }
 pip_q build
 "$PY" -m build --outdir target/dist .
 wheel=$(ls target/dist/manigraph-*.whl)
-# The wheel itself, never a cached build of an older sdist at the same path.
+case "$wheel" in
+*-abi3-*) ;; # one wheel for every CPython >= 3.10
+*) echo "expected an abi3 wheel, got $wheel" >&2; exit 1 ;;
+esac
+# The wheel itself, never a cached build of an older sdist at the same path, into a clean
+# package folder: an extension left by an older install with another ABI tag would shadow it.
+"$PY" -m pip uninstall -q -y manigraph 2>/dev/null || true
+site=$("$PY" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')
+rm -rf "$site/manigraph"
 pip_q --force-reinstall --no-deps --no-cache-dir "$wheel"
 pip_q "$wheel[test]"
 

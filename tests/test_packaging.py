@@ -65,6 +65,8 @@ def test_everything_exported_is_documented_in_all():
         assert hasattr(manigraph, name)
 
 
-def test_native_module_is_built_for_the_stable_abi():
-    # One wheel serves CPython 3.10 and later (pyo3's abi3-py310).
-    assert Path(core.__file__).name == "_core.abi3.so", core.__file__
+
+def test_exactly_one_native_module_is_installed():
+    # A stale extension from an older install (another ABI tag) would shadow the new one.
+    found = sorted(p.name for p in Path(manigraph.__file__).parent.glob("_core*.so"))
+    assert len(found) == 1, found

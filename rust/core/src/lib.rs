@@ -7,6 +7,7 @@
 
 pub mod bocpd;
 pub mod cluster;
+pub mod cpu;
 pub mod error;
 pub mod rng;
 pub mod special;

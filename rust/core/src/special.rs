@@ -6,6 +6,37 @@ pub fn ln_gamma(x: f64) -> f64 {
     libm::lgamma(x)
 }
 
+/// `exp(x)` for `x` in [-700, 0], in plain arithmetic (no libm call), so that loops over it
+/// vectorise. `x = k ln 2 + r` with `|r| <= ln 2 / 2`, a degree-13 Taylor polynomial for
+/// `e^r` (error below 1e-16 relative), and `2^k` assembled in the exponent bits.
+#[inline(always)]
+pub fn exp_nonpositive(x: f64) -> f64 {
+    const LN2_HI: f64 = 6.931_471_803_691_238e-1;
+    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+    let k = (x * std::f64::consts::LOG2_E).round();
+    let r = (x - k * LN2_HI) - k * LN2_LO;
+    let mut p = 1.0 / 6_227_020_800.0;
+    for c in [
+        1.0 / 479_001_600.0,
+        1.0 / 39_916_800.0,
+        1.0 / 3_628_800.0,
+        1.0 / 362_880.0,
+        1.0 / 40_320.0,
+        1.0 / 5_040.0,
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        0.5,
+        1.0,
+        1.0,
+    ] {
+        p = p * r + c;
+    }
+    let bits = ((k as i64 + 1023) as u64) << 52;
+    p * f64::from_bits(bits)
+}
+
 /// `log(sum(exp(values)))`, stable for any finite or `-inf` entries; `-inf` for an empty slice.
 pub fn log_sum_exp(values: impl Iterator<Item = f64> + Clone) -> f64 {
     let max = values.clone().fold(f64::NEG_INFINITY, f64::max);
@@ -23,6 +54,15 @@ mod tests {
     fn ln_gamma_matches_factorials() {
         assert!((ln_gamma(5.0) - 24f64.ln()).abs() < 1e-13);
         assert!((ln_gamma(0.5) - std::f64::consts::PI.sqrt().ln()).abs() < 1e-13);
+    }
+
+    #[test]
+    fn exp_nonpositive_matches_libm() {
+        for i in 0..=70_000 {
+            let x = -(i as f64) * 0.01;
+            let (a, b) = (exp_nonpositive(x), x.exp());
+            assert!(((a - b) / b).abs() < 4e-16, "x = {x}: {a} vs {b}");
+        }
     }
 
     #[test]

@@ -5,6 +5,7 @@
 //! `x_t` starts a new segment. Runs are stored oldest first, each with the frame it started at,
 //! so `r = t - start` and the run that started at a given frame is found by binary search.
 
+use crate::cpu::clear_upper_vector_state;
 use crate::error::{Error, Result, check_finite};
 use crate::special::log_sum_exp;
 
@@ -293,6 +294,7 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
     /// Absorbs one frame and returns this step's readout.
     pub fn update(&mut self, x: &[f64]) -> Result<Step> {
         self.check_frame(x, self.t)?;
+        clear_upper_vector_state();
         self.absorb(x);
         Ok(self.readout())
     }
@@ -512,6 +514,7 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
     /// Segments a whole row-major `T x d` series from a fresh state.
     pub fn run(&mut self, data: &[f64]) -> Result<Segmentation> {
         let rows = self.check_series(data)?;
+        clear_upper_vector_state();
         self.reset();
         let d = self.model.dim();
         let mut probability = vec![0.0; rows];

@@ -8,7 +8,9 @@ use faer::matrix_free::eigen::{
 };
 use faer::{Col, Mat, Par, Side};
 
+use crate::cpu::clear_upper_vector_state;
 use crate::error::{Error, Result, check_finite};
+use crate::special::exp_nonpositive;
 
 use super::kmeans::kmeans;
 
@@ -111,6 +113,7 @@ pub fn spectral_clustering(
         ));
     }
     check_finite("X", points, dim, 0)?;
+    clear_upper_vector_state();
     let n = points.len() / dim;
     if let Some(k) = options.n_clusters
         && (k == 0 || k > n)
@@ -241,17 +244,6 @@ pub fn spectral_clustering(
         affinity,
         sigma,
     })
-}
-
-/// Clears the upper halves of the vector registers. Code that leaves them dirty (seen after
-/// faer's kernels) makes every later SSE instruction, libm's `exp` and the k-means included,
-/// several times slower on recent Intel cores: 0.07 s became 0.2 s at n = 1000.
-fn clear_upper_vector_state() {
-    #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx") {
-        // SAFETY: AVX was detected.
-        unsafe { std::arch::x86_64::_mm256_zeroupper() };
-    }
 }
 
 /// Normalised affinities below this count as no edge when components are found: the
