@@ -65,7 +65,6 @@ def test_everything_exported_is_documented_in_all():
         assert hasattr(manigraph, name)
 
 
-
 def test_exactly_one_native_module_is_installed():
     # A stale extension from an older install (another ABI tag) would shadow the new one.
     found = sorted(p.name for p in Path(manigraph.__file__).parent.glob("_core*.so"))

@@ -177,7 +177,7 @@ pub fn spectral_clustering(
     });
     let scale = -0.5 / (sigma * sigma);
     clear_upper_vector_state();
-    // Zero diagonal. Below e^-700 the value is set to 0: exp would return a subnormal there,
+    // Zero diagonal. Below e^-700 the value is set to 0: exp would give a subnormal there,
     // many times slower, for an affinity nothing can tell from zero.
     let affinity: Vec<f64> = d2
         .iter()
@@ -187,7 +187,7 @@ pub fn spectral_clustering(
             if idx / n == idx % n || e < -700.0 {
                 0.0
             } else {
-                e.exp()
+                exp_nonpositive(e)
             }
         })
         .collect();
