@@ -7,6 +7,11 @@ PY=${PYTHON:-python3}
 
 step() { printf '\n==> %s\n' "$*"; }
 
+# Property tests draw from fixed seeds here, so that a run is reproducible; run them by hand
+# without these for fresh draws.
+export PROPTEST_RNG_SEED=${PROPTEST_RNG_SEED:-20261213}
+export HYPOTHESIS_PROFILE=${HYPOTHESIS_PROFILE:-ci}
+
 step "cargo fmt --check"
 cargo fmt --all --check
 

@@ -45,10 +45,15 @@ pub enum Error {
     /// A configuration names something unknown or malformed.
     #[error("{name}: {reason}")]
     Config { name: String, reason: String },
+
+    /// A file could not be read or written, or does not hold what it should (corrupt,
+    /// truncated, another kind, a newer schema).
+    #[error("{path}: {reason}")]
+    File { path: String, reason: String },
 }
 
 impl Error {
-    pub(crate) fn invalid(
+    pub fn invalid(
         name: impl Into<String>,
         value: impl ToString,
         requirement: impl Into<String>,
@@ -60,11 +65,7 @@ impl Error {
         }
     }
 
-    pub(crate) fn shape(
-        name: impl Into<String>,
-        expected: impl ToString,
-        found: impl ToString,
-    ) -> Self {
+    pub fn shape(name: impl Into<String>, expected: impl ToString, found: impl ToString) -> Self {
         Error::Shape {
             name: name.into(),
             expected: expected.to_string(),

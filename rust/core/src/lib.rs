@@ -3,12 +3,14 @@
 //! - [`bocpd`]: Bayesian online changepoint detection with a joint multivariate Student-t
 //!   (Normal-Inverse-Wishart) model or independent Normal-Gamma channels.
 //! - [`cluster`]: spectral clustering (eigengap-chosen k) and k-means++.
+//! - [`graph`]: skill graphs, modes and their detector, manipulation graphs, the file format.
 //! - [`standardize`]: per-channel standardisation.
 
 pub mod bocpd;
 pub mod cluster;
 pub mod cpu;
 pub mod error;
+pub mod graph;
 pub mod rng;
 pub mod special;
 pub mod standardize;

@@ -49,6 +49,12 @@ pyo3::create_exception!(
 );
 pyo3::create_exception!(
     manigraph,
+    GraphFileError,
+    ManigraphError,
+    "A graph file is missing, corrupt, truncated, of another kind or from a newer schema."
+);
+pyo3::create_exception!(
+    manigraph,
     InternalError,
     ManigraphError,
     "A bug inside manigraph, caught before it could crash the interpreter; please report it."
@@ -64,6 +70,7 @@ pub fn to_py(err: Error) -> PyErr {
         Error::InvalidParameter { .. } => InvalidParameterError::new_err(msg),
         Error::NotPositiveDefinite { .. } => NotPositiveDefiniteError::new_err(msg),
         Error::Config { .. } => ConfigError::new_err(msg),
+        Error::File { .. } => GraphFileError::new_err(msg),
     }
 }
 
@@ -98,6 +105,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
         py.get_type::<NotPositiveDefiniteError>(),
     )?;
     m.add("ConfigError", py.get_type::<ConfigError>())?;
+    m.add("GraphFileError", py.get_type::<GraphFileError>())?;
     m.add("InternalError", py.get_type::<InternalError>())?;
     Ok(())
 }

@@ -6,12 +6,14 @@ mod arrays;
 mod bocpd;
 mod cluster;
 mod errors;
+mod graph;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
     bocpd::register(m)?;
     cluster::register(m)?;
+    graph::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -40,7 +40,8 @@ pub struct BocpdOptions {
     pub exact: bool,
     /// Drop run lengths whose posterior mass falls below this after a step; the remaining
     /// mass is renormalised. Per step, at most `prune_below` times the number of dropped runs is
-    /// discarded; the running total is reported as `discarded_mass`.
+    /// discarded; the running total is reported as `discarded_mass`. A dropped run cannot come
+    /// back, so a frame the exact posterior rates at only ~1e-4 may read 0 when pruned.
     pub prune_below: f64,
     /// Keep at most this many of the most probable run lengths.
     pub max_run_lengths: Option<usize>,

@@ -1,0 +1,181 @@
+//! The manipulation graph (000 §III-E, METHODS §5): the skill graph with, per skill, its
+//! success mode and the failure modes its executions reached, and the queries a planner or
+//! an oracle asks of it.
+
+use std::collections::VecDeque;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+use super::modes::{Mode, ModeDetector, ModeKind, ModeSet, Verdict};
+use super::skill::SkillGraph;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ManipulationGraph {
+    pub skills: SkillGraph,
+    pub modes: Vec<Mode>,
+    pub success_mode: Vec<Option<usize>>,
+    pub failure_modes: Vec<Vec<usize>>,
+    /// The task's goal: the skill demonstrations most often end with.
+    pub goal_skill: usize,
+    pub detector: ModeDetector,
+}
+
+/// How one end-of-skill signal reads against the graph.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Outcome {
+    pub verdict: Verdict,
+    /// The signal fell into the skill's success mode.
+    pub success: bool,
+    /// It fell into a known failure mode (of any skill), or a success mode of another skill.
+    pub failure: bool,
+}
+
+impl ManipulationGraph {
+    /// Joins a skill graph with the modes discovered after its replays; `features` are the
+    /// explorations' signals the modes were learned from (row-major `n x dim`).
+    pub fn new(skills: SkillGraph, modes: ModeSet, features: &[f64], dim: usize) -> Result<Self> {
+        if modes.success_mode.len() != skills.num_skills() {
+            return Err(Error::invalid(
+                "modes",
+                modes.success_mode.len(),
+                format!(
+                    "were discovered for {} skills but the skill graph has {}",
+                    modes.success_mode.len(),
+                    skills.num_skills()
+                ),
+            ));
+        }
+        let detector = ModeDetector::fit(features, dim, &modes.labels)?;
+        let goal_skill = (0..skills.num_skills())
+            .max_by(|&a, &b| {
+                skills.end_probability[a]
+                    .total_cmp(&skills.end_probability[b])
+                    .then(b.cmp(&a))
+            })
+            .unwrap_or(0);
+        Ok(Self {
+            skills,
+            modes: modes.modes,
+            success_mode: modes.success_mode,
+            failure_modes: modes.failure_modes,
+            goal_skill,
+            detector,
+        })
+    }
+
+    fn check_mode(&self, mode: usize) -> Result<()> {
+        if mode >= self.modes.len() {
+            return Err(Error::invalid(
+                "mode",
+                mode,
+                format!("unknown mode: the graph has modes 0..{}", self.modes.len()),
+            ));
+        }
+        Ok(())
+    }
+
+    pub fn success_mode(&self, skill: usize) -> Result<Option<usize>> {
+        self.skills.check_skill(skill)?;
+        Ok(self.success_mode[skill])
+    }
+
+    /// Whether ending `skill` in `mode` is a failure: any mode but the skill's success mode.
+    pub fn is_failure(&self, skill: usize, mode: usize) -> Result<bool> {
+        self.skills.check_skill(skill)?;
+        self.check_mode(mode)?;
+        Ok(self.success_mode[skill] != Some(mode))
+    }
+
+    pub fn mode_kind(&self, mode: usize) -> Result<ModeKind> {
+        self.check_mode(mode)?;
+        Ok(self.modes[mode].kind)
+    }
+
+    pub fn next_skills(&self, skill: usize) -> Result<Vec<(usize, f64)>> {
+        self.skills.next_skills(skill)
+    }
+
+    /// Skill transitions from `skill` to the goal skill (0 at the goal), None if unreachable.
+    pub fn distance_to_goal(&self, skill: usize) -> Result<Option<usize>> {
+        self.skills.check_skill(skill)?;
+        let n = self.skills.num_skills();
+        let mut dist = vec![usize::MAX; n];
+        let mut queue = VecDeque::from([skill]);
+        dist[skill] = 0;
+        while let Some(s) = queue.pop_front() {
+            if s == self.goal_skill {
+                return Ok(Some(dist[s]));
+            }
+            for e in self.skills.edges.iter().filter(|e| e.from == s) {
+                if dist[e.to] == usize::MAX {
+                    dist[e.to] = dist[s] + 1;
+                    queue.push_back(e.to);
+                }
+            }
+        }
+        Ok(None)
+    }
+
+    /// Reads an end-of-skill exploration signal against the skill's modes.
+    pub fn judge(&self, skill: usize, features: &[f64]) -> Result<Outcome> {
+        self.skills.check_skill(skill)?;
+        let verdict = self.detector.classify(features)?;
+        let success = verdict.mode.is_some() && verdict.mode == self.success_mode[skill];
+        Ok(Outcome {
+            verdict,
+            success,
+            failure: verdict.mode.is_some() && !success,
+        })
+    }
+
+    /// Graphviz DOT: skills as nodes inside clusters of their success modes, edges labelled
+    /// with transition probabilities, failure modes as red boxes linked from their skills.
+    pub fn to_dot(&self) -> String {
+        let mut out = String::from("digraph manipulation_graph {\n  rankdir=LR;\n");
+        for mode in &self.modes {
+            if mode.kind == ModeKind::Success {
+                out += &format!(
+                    "  subgraph cluster_mode_{0} {{\n    label=\"mode {0}\";\n    style=rounded;\n",
+                    mode.id
+                );
+                for (s, m) in self.success_mode.iter().enumerate() {
+                    if *m == Some(mode.id) {
+                        let shape = if s == self.goal_skill {
+                            "doublecircle"
+                        } else {
+                            "circle"
+                        };
+                        out += &format!("    skill_{s} [label=\"skill {s}\", shape={shape}];\n");
+                    }
+                }
+                out += "  }\n";
+            } else {
+                out += &format!(
+                    "  mode_{0} [label=\"failure mode {0}\", shape=box, color=red];\n",
+                    mode.id
+                );
+            }
+        }
+        for (s, m) in self.success_mode.iter().enumerate() {
+            if m.is_none() {
+                out += &format!("  skill_{s} [label=\"skill {s}\", shape=circle];\n");
+            }
+        }
+        for e in &self.skills.edges {
+            out += &format!(
+                "  skill_{} -> skill_{} [label=\"{:.2}\"];\n",
+                e.from, e.to, e.probability
+            );
+        }
+        for (s, fails) in self.failure_modes.iter().enumerate() {
+            for f in fails {
+                if self.modes[*f].kind == ModeKind::Failure {
+                    out += &format!("  skill_{s} -> mode_{f} [style=dashed, color=red];\n");
+                }
+            }
+        }
+        out + "}\n"
+    }
+}

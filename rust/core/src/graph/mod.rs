@@ -1,0 +1,17 @@
+//! Skill graphs, modes and manipulation graphs (000 §III-C to §III-E, METHODS §3-§5), and their
+//! versioned file format.
+
+mod document;
+mod manipulation;
+mod modes;
+mod skill;
+
+pub use document::{Document, FORMAT, SCHEMA_VERSION, load, save};
+pub use manipulation::{ManipulationGraph, Outcome};
+pub use modes::{
+    Exploration, MIN_THRESHOLD, Mode, ModeDetector, ModeKind, ModeModel, ModeOptions, ModeSet,
+    NOVELTY_MARGIN, Verdict, discover_modes,
+};
+pub use skill::{
+    Pose, Segment, SkillEdge, SkillGraph, SkillGraphOptions, SkillNode, segments_from_changepoints,
+};

@@ -1,0 +1,403 @@
+//! Modes (000 §III-D, METHODS §4): contact states found by clustering the tactile signals of
+//! the explorations that follow skill replays, and a detector that recognises them, or says
+//! that a new signal resembles none of them.
+
+use serde::{Deserialize, Serialize};
+
+use crate::cluster::{SpectralOptions, spectral_clustering};
+use crate::error::{Error, Result, check_finite};
+
+/// What the replay protocol knows about one exploration: the skill it followed and whether
+/// that execution was nominal (no perturbation injected). Ground truth of the outcome is not
+/// needed: a failure mode is a cluster that the skill's nominal executions do not reach.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Exploration {
+    pub skill: usize,
+    pub nominal: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ModeKind {
+    Success,
+    Failure,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Mode {
+    pub id: usize,
+    pub kind: ModeKind,
+    /// Skills whose explorations fell into this mode.
+    pub skills: Vec<usize>,
+    pub support: usize,
+}
+
+/// Modes discovered from explorations.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModeSet {
+    pub modes: Vec<Mode>,
+    /// Per exploration, its mode.
+    pub labels: Vec<usize>,
+    /// Per skill, the mode holding most of its nominal explorations.
+    pub success_mode: Vec<Option<usize>>,
+    /// Per skill, the other modes its explorations reached.
+    pub failure_modes: Vec<Vec<usize>>,
+    pub eigenvalues: Vec<f64>,
+}
+
+/// Options of [`discover_modes`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModeOptions {
+    pub n_modes: Option<usize>,
+    pub max_modes: usize,
+    pub seed: u64,
+}
+
+impl Default for ModeOptions {
+    fn default() -> Self {
+        Self {
+            n_modes: None,
+            max_modes: 12,
+            seed: 0,
+        }
+    }
+}
+
+/// Per-feature z-scores, so that electrodes and vibration weigh alike in the affinities.
+fn standardise(features: &[f64], dim: usize) -> Vec<f64> {
+    let n = (features.len() / dim) as f64;
+    let mut out = features.to_vec();
+    for j in 0..dim {
+        let mean = features.iter().skip(j).step_by(dim).sum::<f64>() / n;
+        let var = features
+            .iter()
+            .skip(j)
+            .step_by(dim)
+            .map(|v| (v - mean) * (v - mean))
+            .sum::<f64>()
+            / n;
+        let sd = if var > 1e-24 { var.sqrt() } else { 1.0 };
+        for v in out.iter_mut().skip(j).step_by(dim) {
+            *v = (*v - mean) / sd;
+        }
+    }
+    out
+}
+
+fn check_features(features: &[f64], dim: usize, rows: usize) -> Result<()> {
+    if dim == 0 {
+        return Err(Error::invalid("dim", 0, "must be >= 1"));
+    }
+    if features.is_empty() {
+        return Err(Error::Empty {
+            name: "features".into(),
+            what: "the exploration set".into(),
+        });
+    }
+    if features.len() != rows * dim {
+        return Err(Error::shape(
+            "features",
+            format!("{rows} rows of {dim} values (one row per exploration)"),
+            format!("{} values", features.len()),
+        ));
+    }
+    check_finite("features", features, dim, 0)
+}
+
+/// Clusters exploration features (row-major `n x dim`) into modes and labels them success or
+/// failure from the skills' nominal executions.
+pub fn discover_modes(
+    features: &[f64],
+    dim: usize,
+    explorations: &[Exploration],
+    n_skills: usize,
+    options: &ModeOptions,
+) -> Result<ModeSet> {
+    check_features(features, dim, explorations.len())?;
+    if let Some(e) = explorations.iter().find(|e| e.skill >= n_skills) {
+        return Err(Error::invalid(
+            "explorations",
+            e.skill,
+            format!("names an unknown skill: the graph has skills 0..{n_skills}"),
+        ));
+    }
+    let z = standardise(features, dim);
+    let max = options.max_modes.min(explorations.len()).max(1);
+    let clustering = spectral_clustering(
+        &z,
+        dim,
+        &SpectralOptions {
+            n_clusters: options.n_modes,
+            min_clusters: max.min(2),
+            max_clusters: max,
+            seed: options.seed,
+            ..SpectralOptions::default()
+        },
+    )?;
+    let k = clustering.n_clusters;
+    let labels = clustering.labels;
+    let mut success_mode = vec![None; n_skills];
+    let mut failure_modes = vec![Vec::new(); n_skills];
+    for (skill, success) in success_mode.iter_mut().enumerate() {
+        let mut nominal = vec![0usize; k];
+        for (e, &l) in explorations.iter().zip(&labels) {
+            if e.skill == skill && e.nominal {
+                nominal[l] += 1;
+            }
+        }
+        *success = (0..k)
+            .filter(|&m| nominal[m] > 0)
+            .max_by(|&a, &b| nominal[a].cmp(&nominal[b]).then(b.cmp(&a)));
+    }
+    for (skill, failures) in failure_modes.iter_mut().enumerate() {
+        let mut reached: Vec<usize> = explorations
+            .iter()
+            .zip(&labels)
+            .filter(|(e, _)| e.skill == skill)
+            .map(|(_, &l)| l)
+            .filter(|&l| Some(l) != success_mode[skill])
+            .collect();
+        reached.sort_unstable();
+        reached.dedup();
+        *failures = reached;
+    }
+    let modes = (0..k)
+        .map(|id| {
+            let mut skills: Vec<usize> = explorations
+                .iter()
+                .zip(&labels)
+                .filter(|(_, l)| **l == id)
+                .map(|(e, _)| e.skill)
+                .collect();
+            let support = skills.len();
+            skills.sort_unstable();
+            skills.dedup();
+            let kind = if success_mode.contains(&Some(id)) {
+                ModeKind::Success
+            } else {
+                ModeKind::Failure
+            };
+            Mode {
+                id,
+                kind,
+                skills,
+                support,
+            }
+        })
+        .collect();
+    Ok(ModeSet {
+        modes,
+        labels,
+        success_mode,
+        failure_modes,
+        eigenvalues: clustering.eigenvalues,
+    })
+}
+
+/// One mode's model in the detector: per-feature mean and variance.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModeModel {
+    pub mode: usize,
+    pub mean: Vec<f64>,
+    pub variance: Vec<f64>,
+    /// Distances above this (per feature, squared, variance-scaled) are novel for this mode.
+    pub novelty_threshold: f64,
+}
+
+/// The verdict on one exploration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Verdict {
+    /// The nearest known mode, or None when the signal resembles none (novel).
+    pub mode: Option<usize>,
+    /// The nearest mode regardless of novelty.
+    pub nearest: usize,
+    /// Posterior of the nearest mode among the known ones.
+    pub confidence: f64,
+    pub novel: bool,
+    /// Mean squared standardised distance to the nearest mode.
+    pub distance: f64,
+}
+
+/// Recognises modes: a diagonal Gaussian per mode, and a novelty threshold learned from the
+/// training data.
+///
+/// Novelty rule: with `d` the mean squared standardised distance of a signal to a mode, a
+/// signal is novel when `d` to its nearest mode exceeds `NOVELTY_MARGIN` times the largest
+/// `d` of that mode's own training signals (at least `MIN_THRESHOLD`). The papers' missed
+/// detections came from failure modes absent in training; this flags them instead of forcing
+/// a wrong label.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModeDetector {
+    pub dim: usize,
+    pub models: Vec<ModeModel>,
+}
+
+pub const NOVELTY_MARGIN: f64 = 2.0;
+pub const MIN_THRESHOLD: f64 = 1.0;
+
+impl ModeDetector {
+    /// Fits on labelled exploration features (row-major `n x dim`).
+    pub fn fit(features: &[f64], dim: usize, labels: &[usize]) -> Result<Self> {
+        check_features(features, dim, labels.len())?;
+        let k = labels.iter().max().map_or(0, |m| m + 1);
+        let n = labels.len() as f64;
+        // Variance floor: a fraction of each feature's overall variance, so a mode whose
+        // training signals agree exactly on a feature does not become infinitely strict.
+        let floor: Vec<f64> = (0..dim)
+            .map(|j| {
+                let mean = features.iter().skip(j).step_by(dim).sum::<f64>() / n;
+                let var = features
+                    .iter()
+                    .skip(j)
+                    .step_by(dim)
+                    .map(|v| (v - mean) * (v - mean))
+                    .sum::<f64>()
+                    / n;
+                1e-2 * var + 1e-12
+            })
+            .collect();
+        let mut models = Vec::new();
+        for mode in 0..k {
+            let rows: Vec<&[f64]> = features
+                .chunks(dim)
+                .zip(labels)
+                .filter(|(_, l)| **l == mode)
+                .map(|(r, _)| r)
+                .collect();
+            if rows.is_empty() {
+                return Err(Error::invalid(
+                    "labels",
+                    mode,
+                    "modes must be numbered 0..k with every mode present",
+                ));
+            }
+            let m = rows.len() as f64;
+            let mean: Vec<f64> = (0..dim)
+                .map(|j| rows.iter().map(|r| r[j]).sum::<f64>() / m)
+                .collect();
+            let variance: Vec<f64> = (0..dim)
+                .map(|j| rows.iter().map(|r| (r[j] - mean[j]).powi(2)).sum::<f64>() / m + floor[j])
+                .collect();
+            let mut model = ModeModel {
+                mode,
+                mean,
+                variance,
+                novelty_threshold: 0.0,
+            };
+            let worst = rows.iter().map(|r| distance(&model, r)).fold(0.0, f64::max);
+            model.novelty_threshold = (NOVELTY_MARGIN * worst).max(MIN_THRESHOLD);
+            models.push(model);
+        }
+        Ok(Self { dim, models })
+    }
+
+    /// Classifies one exploration signal.
+    pub fn classify(&self, x: &[f64]) -> Result<Verdict> {
+        if x.len() != self.dim {
+            return Err(Error::shape(
+                "x",
+                format!("{} features", self.dim),
+                format!("{} features", x.len()),
+            ));
+        }
+        check_finite("x", x, self.dim, 0)?;
+        let d: Vec<f64> = self.models.iter().map(|m| distance(m, x)).collect();
+        let nearest = (0..d.len())
+            .min_by(|&a, &b| d[a].total_cmp(&d[b]))
+            .ok_or_else(|| Error::Empty {
+                name: "detector".into(),
+                what: "the set of modes".into(),
+            })?;
+        // Posterior over modes from the per-mode Gaussian log-likelihoods (equal priors).
+        let log_lik: Vec<f64> = self
+            .models
+            .iter()
+            .zip(&d)
+            .map(|(m, di)| {
+                -0.5 * (di * self.dim as f64 + m.variance.iter().map(|v| v.ln()).sum::<f64>())
+            })
+            .collect();
+        let best = log_lik.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let z: f64 = log_lik.iter().map(|l| (l - best).exp()).sum();
+        let confidence = (log_lik[nearest] - best).exp() / z;
+        let novel = d[nearest] > self.models[nearest].novelty_threshold;
+        Ok(Verdict {
+            mode: (!novel).then_some(self.models[nearest].mode),
+            nearest: self.models[nearest].mode,
+            confidence,
+            novel,
+            distance: d[nearest],
+        })
+    }
+}
+
+fn distance(model: &ModeModel, x: &[f64]) -> f64 {
+    x.iter()
+        .zip(&model.mean)
+        .zip(&model.variance)
+        .map(|((v, m), s)| (v - m) * (v - m) / s)
+        .sum::<f64>()
+        / x.len() as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::SplitMix64;
+
+    fn cloud(centre: &[f64], n: usize, rng: &mut SplitMix64) -> Vec<f64> {
+        (0..n)
+            .flat_map(|_| {
+                centre
+                    .iter()
+                    .map(|c| c + 0.2 * (rng.next_f64() - 0.5))
+                    .collect::<Vec<_>>()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn success_and_failure_modes_and_novelty() {
+        let mut rng = SplitMix64::new(3);
+        // Skill 0 nominal -> mode A; skill 1 nominal -> mode B; skill 1 perturbed -> mode C.
+        let mut f = cloud(&[0.0, 0.0, 0.0], 10, &mut rng);
+        f.extend(cloud(&[3.0, 0.0, 1.0], 10, &mut rng));
+        f.extend(cloud(&[0.0, 3.0, -1.0], 10, &mut rng));
+        let mut ex = vec![
+            Exploration {
+                skill: 0,
+                nominal: true
+            };
+            10
+        ];
+        ex.extend(vec![
+            Exploration {
+                skill: 1,
+                nominal: true
+            };
+            10
+        ]);
+        ex.extend(vec![
+            Exploration {
+                skill: 1,
+                nominal: false
+            };
+            10
+        ]);
+        let set = discover_modes(&f, 3, &ex, 2, &ModeOptions::default()).unwrap();
+        assert_eq!(set.modes.len(), 3);
+        let a = set.success_mode[0].unwrap();
+        let b = set.success_mode[1].unwrap();
+        assert_ne!(a, b);
+        assert_eq!(set.failure_modes[1].len(), 1);
+        let c = set.failure_modes[1][0];
+        assert_eq!(set.modes[c].kind, ModeKind::Failure);
+        let det = ModeDetector::fit(&f, 3, &set.labels).unwrap();
+        let v = det.classify(&[3.0, 0.05, 1.0]).unwrap();
+        assert_eq!(v.mode, Some(b));
+        assert!(v.confidence > 0.99);
+        let far = det.classify(&[10.0, 10.0, 10.0]).unwrap();
+        assert!(far.novel && far.mode.is_none());
+        assert!(matches!(det.classify(&[0.0; 2]), Err(Error::Shape { .. })));
+    }
+}

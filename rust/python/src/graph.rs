@@ -1,0 +1,506 @@
+//! Python classes for skill graphs, mode detectors and manipulation graphs.
+
+use std::path::PathBuf;
+
+use manigraph_core::Error;
+use manigraph_core::graph::{
+    self as core, Document, Exploration, ModeOptions, Segment, SkillGraphOptions,
+};
+use numpy::{IntoPyArray, PyArray1, PyArray2};
+use pyo3::prelude::*;
+
+use crate::arrays::{matrix, vector};
+use crate::errors::{InvalidParameterError, guarded, to_py};
+
+/// Plain Python data (dicts, lists) from any serialisable core value, via its JSON form: the
+/// same field names as in graph files.
+fn to_python<'py, T: serde::Serialize>(py: Python<'py>, value: &T) -> PyResult<Bound<'py, PyAny>> {
+    let text = serde_json::to_string(value).map_err(|e| {
+        to_py(Error::Config {
+            name: "value".into(),
+            reason: format!("cannot be converted: {e}"),
+        })
+    })?;
+    py.import("json")?.call_method1("loads", (text,))
+}
+
+fn check_rows(name: &str, rows: usize, expected: usize) -> PyResult<()> {
+    if rows != expected {
+        return Err(to_py(Error::Shape {
+            name: name.into(),
+            expected: format!("{expected} entries (one per row of the features)"),
+            found: format!("{rows}"),
+        }));
+    }
+    Ok(())
+}
+
+fn indices(py: Python<'_>, name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<usize>> {
+    let v = vector(py, name, obj)?;
+    v.iter()
+        .enumerate()
+        .map(|(i, x)| {
+            if *x >= 0.0 && x.fract() == 0.0 {
+                Ok(*x as usize)
+            } else {
+                Err(InvalidParameterError::new_err(format!(
+                    "{name}[{i}] = {x}: must be a non-negative integer"
+                )))
+            }
+        })
+        .collect()
+}
+
+fn load_document(path: PathBuf) -> PyResult<(String, Document)> {
+    guarded(|| core::load(&path))
+}
+
+fn wrong_kind(path: &std::path::Path, found: &Document, wanted: &str) -> PyErr {
+    to_py(Error::File {
+        path: path.display().to_string(),
+        reason: format!("holds a {}, not a {wanted}", found.kind()),
+    })
+}
+
+/// The skill graph of a task (000 §III-C).
+#[pyclass(module = "manigraph", name = "SkillGraph", frozen)]
+pub struct PySkillGraph {
+    pub(crate) inner: core::SkillGraph,
+    #[pyo3(get)]
+    task: String,
+}
+
+#[pymethods]
+impl PySkillGraph {
+    /// Builds a skill graph from segment ends: `final_poses` (N, 6) as position + Euler angles,
+    /// `demo` (N,) the demonstration of each segment, `start` (N,) its first frame (order within
+    /// a demonstration; default: the given order), optional `target_poses` / `target_forces`
+    /// (N, 6) for the controller targets.
+    #[staticmethod]
+    #[pyo3(signature = (final_poses, demo, start=None, target_poses=None, target_forces=None, *,
+                        task="task", angle_weight=0.05, n_skills=None, max_skills=12, seed=0))]
+    #[allow(clippy::too_many_arguments)]
+    fn build(
+        py: Python<'_>,
+        final_poses: &Bound<'_, PyAny>,
+        demo: &Bound<'_, PyAny>,
+        start: Option<&Bound<'_, PyAny>>,
+        target_poses: Option<&Bound<'_, PyAny>>,
+        target_forces: Option<&Bound<'_, PyAny>>,
+        task: &str,
+        angle_weight: f64,
+        n_skills: Option<usize>,
+        max_skills: usize,
+        seed: u64,
+    ) -> PyResult<Self> {
+        let (poses, n, cols) = matrix(py, "final_poses", final_poses)?;
+        if cols != 6 {
+            return Err(to_py(Error::shape(
+                "final_poses",
+                "shape (N, 6): position and Euler angles",
+                format!("shape ({n}, {cols})"),
+            )));
+        }
+        let demo = indices(py, "demo", demo)?;
+        check_rows("demo", demo.len(), n)?;
+        let start = match start {
+            Some(s) => indices(py, "start", s)?,
+            None => (0..n).collect(),
+        };
+        check_rows("start", start.len(), n)?;
+        let six = |name: &str, obj: Option<&Bound<'_, PyAny>>| -> PyResult<Option<Vec<f64>>> {
+            obj.map(|o| {
+                let (v, r, c) = matrix(py, name, o)?;
+                if r != n || c != 6 {
+                    return Err(to_py(Error::shape(
+                        name,
+                        format!("shape ({n}, 6)"),
+                        format!("shape ({r}, {c})"),
+                    )));
+                }
+                Ok(v)
+            })
+            .transpose()
+        };
+        let tp = six("target_poses", target_poses)?;
+        let tf = six("target_forces", target_forces)?;
+        let row = |v: &[f64], i: usize| -> [f64; 6] {
+            let mut r = [0.0; 6];
+            r.copy_from_slice(&v[i * 6..i * 6 + 6]);
+            r
+        };
+        let segments: Vec<Segment> = (0..n)
+            .map(|i| Segment {
+                demo: demo[i],
+                start: start[i],
+                end: start[i] + 1,
+                final_pose: row(&poses, i),
+                target_pose: tp.as_ref().map(|v| row(v, i)),
+                target_force: tf.as_ref().map(|v| row(v, i)),
+            })
+            .collect();
+        let options = SkillGraphOptions {
+            angle_weight,
+            n_skills,
+            max_skills,
+            seed,
+        };
+        let inner = py.detach(|| guarded(|| core::SkillGraph::build(&segments, &options)))?;
+        Ok(Self {
+            inner,
+            task: task.into(),
+        })
+    }
+
+    #[getter]
+    fn num_skills(&self) -> usize {
+        self.inner.num_skills()
+    }
+    /// Nodes as dicts: id, goal_pose, target_pose, target_force, support.
+    #[getter]
+    fn nodes<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        to_python(py, &self.inner.nodes)
+    }
+    /// Edges as dicts: from, to, count, probability.
+    #[getter]
+    fn edges<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        to_python(py, &self.inner.edges)
+    }
+    #[getter]
+    fn start_probability<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.inner.start_probability.clone().into_pyarray(py)
+    }
+    #[getter]
+    fn end_probability<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.inner.end_probability.clone().into_pyarray(py)
+    }
+    /// Per input segment its skill, -1 where removed as an oversegmentation.
+    #[getter]
+    fn assignments<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i64>> {
+        let v: Vec<i64> = self
+            .inner
+            .assignments
+            .iter()
+            .map(|a| a.map_or(-1, |s| s as i64))
+            .collect();
+        v.into_pyarray(py)
+    }
+    #[getter]
+    fn eigenvalues<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.inner.eigenvalues.clone().into_pyarray(py)
+    }
+    /// (k, k) transition probabilities; each row plus end_probability sums to 1.
+    #[getter]
+    fn transition_matrix<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        let k = self.inner.num_skills();
+        let mut m = numpy::ndarray::Array2::<f64>::zeros((k, k));
+        for e in &self.inner.edges {
+            m[(e.from, e.to)] = e.probability;
+        }
+        m.into_pyarray(py)
+    }
+    fn next_skills(&self, skill: usize) -> PyResult<Vec<(usize, f64)>> {
+        guarded(|| self.inner.next_skills(skill))
+    }
+    #[pyo3(signature = (seed=0, max_len=32))]
+    fn sample_traversal(&self, seed: u64, max_len: usize) -> Vec<usize> {
+        self.inner.sample_traversal(seed, max_len)
+    }
+    fn traversal_probability(&self, path: Vec<usize>) -> f64 {
+        self.inner.traversal_probability(&path)
+    }
+    /// Writes the graph file atomically (see `manigraph.load_graph`).
+    fn save(&self, path: PathBuf) -> PyResult<()> {
+        guarded(|| core::save(&path, &self.task, &Document::SkillGraph(self.inner.clone())))
+    }
+    #[staticmethod]
+    fn load(path: PathBuf) -> PyResult<Self> {
+        match load_document(path.clone())? {
+            (task, Document::SkillGraph(inner)) => Ok(Self { inner, task }),
+            (_, other) => Err(wrong_kind(&path, &other, "skill_graph")),
+        }
+    }
+    fn to_dot(&self) -> String {
+        let mut out = String::from("digraph skill_graph {\n  rankdir=LR;\n");
+        for n in &self.inner.nodes {
+            out += &format!(
+                "  skill_{0} [label=\"skill {0}\\n{1} segments\"];\n",
+                n.id, n.support
+            );
+        }
+        for e in &self.inner.edges {
+            out += &format!(
+                "  skill_{} -> skill_{} [label=\"{:.2}\"];\n",
+                e.from, e.to, e.probability
+            );
+        }
+        out + "}\n"
+    }
+    fn __repr__(&self) -> String {
+        format!(
+            "SkillGraph(task={:?}, skills={}, edges={})",
+            self.task,
+            self.inner.num_skills(),
+            self.inner.edges.len()
+        )
+    }
+}
+
+/// A verdict of the mode detector.
+#[pyclass(module = "manigraph", name = "ModeVerdict", frozen)]
+pub struct PyVerdict {
+    /// The recognised mode, or None when the signal is novel.
+    #[pyo3(get)]
+    mode: Option<usize>,
+    #[pyo3(get)]
+    nearest: usize,
+    #[pyo3(get)]
+    confidence: f64,
+    #[pyo3(get)]
+    novel: bool,
+    #[pyo3(get)]
+    distance: f64,
+}
+
+impl From<core::Verdict> for PyVerdict {
+    fn from(v: core::Verdict) -> Self {
+        Self {
+            mode: v.mode,
+            nearest: v.nearest,
+            confidence: v.confidence,
+            novel: v.novel,
+            distance: v.distance,
+        }
+    }
+}
+
+#[pymethods]
+impl PyVerdict {
+    fn __repr__(&self) -> String {
+        format!(
+            "ModeVerdict(mode={:?}, confidence={:.3}, novel={}, distance={:.3})",
+            self.mode, self.confidence, self.novel, self.distance
+        )
+    }
+}
+
+/// Recognises modes from exploration signals, and flags signals that resemble none.
+#[pyclass(module = "manigraph", name = "ModeDetector", frozen)]
+pub struct PyModeDetector {
+    inner: core::ModeDetector,
+}
+
+#[pymethods]
+impl PyModeDetector {
+    /// Fits on (N, F) features with their modes (N,), numbered 0..k.
+    #[staticmethod]
+    fn fit(
+        py: Python<'_>,
+        features: &Bound<'_, PyAny>,
+        labels: &Bound<'_, PyAny>,
+    ) -> PyResult<Self> {
+        let (f, rows, dim) = matrix(py, "features", features)?;
+        let labels = indices(py, "labels", labels)?;
+        check_rows("labels", labels.len(), rows)?;
+        Ok(Self {
+            inner: guarded(|| core::ModeDetector::fit(&f, dim, &labels))?,
+        })
+    }
+    #[getter]
+    fn num_modes(&self) -> usize {
+        self.inner.models.len()
+    }
+    #[getter]
+    fn novelty_thresholds(&self) -> Vec<f64> {
+        self.inner
+            .models
+            .iter()
+            .map(|m| m.novelty_threshold)
+            .collect()
+    }
+    fn classify(&self, py: Python<'_>, x: &Bound<'_, PyAny>) -> PyResult<PyVerdict> {
+        let x = vector(py, "x", x)?;
+        Ok(guarded(|| self.inner.classify(&x))?.into())
+    }
+    #[pyo3(signature = (path, task="task"))]
+    fn save(&self, path: PathBuf, task: &str) -> PyResult<()> {
+        guarded(|| core::save(&path, task, &Document::ModeDetector(self.inner.clone())))
+    }
+    #[staticmethod]
+    fn load(path: PathBuf) -> PyResult<Self> {
+        match load_document(path.clone())? {
+            (_, Document::ModeDetector(inner)) => Ok(Self { inner }),
+            (_, other) => Err(wrong_kind(&path, &other, "mode_detector")),
+        }
+    }
+}
+
+/// The manipulation graph of a task (000 §III-E).
+#[pyclass(module = "manigraph", name = "ManipulationGraph", frozen)]
+pub struct PyManipulationGraph {
+    inner: core::ManipulationGraph,
+    #[pyo3(get)]
+    task: String,
+    labels: Vec<usize>,
+}
+
+#[pymethods]
+impl PyManipulationGraph {
+    /// Discovers modes from exploration features (N, F) after skill replays, given per
+    /// exploration the skill it followed (N,) and whether that execution was nominal (N,).
+    #[staticmethod]
+    #[pyo3(signature = (skill_graph, features, skills, nominal, *, n_modes=None, max_modes=12, seed=0))]
+    #[allow(clippy::too_many_arguments)]
+    fn build(
+        py: Python<'_>,
+        skill_graph: &PySkillGraph,
+        features: &Bound<'_, PyAny>,
+        skills: &Bound<'_, PyAny>,
+        nominal: &Bound<'_, PyAny>,
+        n_modes: Option<usize>,
+        max_modes: usize,
+        seed: u64,
+    ) -> PyResult<Self> {
+        let (f, rows, dim) = matrix(py, "features", features)?;
+        let skills = indices(py, "skills", skills)?;
+        check_rows("skills", skills.len(), rows)?;
+        let nominal: Vec<bool> = vector(py, "nominal", nominal)?
+            .iter()
+            .map(|v| *v != 0.0)
+            .collect();
+        check_rows("nominal", nominal.len(), rows)?;
+        let explorations: Vec<Exploration> = skills
+            .iter()
+            .zip(&nominal)
+            .map(|(&skill, &nominal)| Exploration { skill, nominal })
+            .collect();
+        let options = ModeOptions {
+            n_modes,
+            max_modes,
+            seed,
+        };
+        let sg = skill_graph.inner.clone();
+        let (inner, labels) = py.detach(|| {
+            guarded(|| {
+                let set = core::discover_modes(&f, dim, &explorations, sg.num_skills(), &options)?;
+                let labels = set.labels.clone();
+                Ok((core::ManipulationGraph::new(sg, set, &f, dim)?, labels))
+            })
+        })?;
+        Ok(Self {
+            inner,
+            task: skill_graph.task.clone(),
+            labels,
+        })
+    }
+
+    #[getter]
+    fn skill_graph(&self) -> PySkillGraph {
+        PySkillGraph {
+            inner: self.inner.skills.clone(),
+            task: self.task.clone(),
+        }
+    }
+    /// Modes as dicts: id, kind ("success" or "failure"), skills, support.
+    #[getter]
+    fn modes<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        to_python(py, &self.inner.modes)
+    }
+    /// The mode of each training exploration (empty after loading from a file).
+    #[getter]
+    fn labels<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i64>> {
+        let v: Vec<i64> = self.labels.iter().map(|&l| l as i64).collect();
+        v.into_pyarray(py)
+    }
+    #[getter]
+    fn goal_skill(&self) -> usize {
+        self.inner.goal_skill
+    }
+    #[getter]
+    fn num_modes(&self) -> usize {
+        self.inner.modes.len()
+    }
+    fn success_mode(&self, skill: usize) -> PyResult<Option<usize>> {
+        guarded(|| self.inner.success_mode(skill))
+    }
+    fn failure_modes(&self, skill: usize) -> PyResult<Vec<usize>> {
+        guarded(|| {
+            self.inner.success_mode(skill)?;
+            Ok(self.inner.failure_modes[skill].clone())
+        })
+    }
+    fn is_failure(&self, skill: usize, mode: usize) -> PyResult<bool> {
+        guarded(|| self.inner.is_failure(skill, mode))
+    }
+    fn next_skills(&self, skill: usize) -> PyResult<Vec<(usize, f64)>> {
+        guarded(|| self.inner.next_skills(skill))
+    }
+    fn distance_to_goal(&self, skill: usize) -> PyResult<Option<usize>> {
+        guarded(|| self.inner.distance_to_goal(skill))
+    }
+    /// The detector's verdict on an exploration signal.
+    fn classify(&self, py: Python<'_>, x: &Bound<'_, PyAny>) -> PyResult<PyVerdict> {
+        let x = vector(py, "x", x)?;
+        Ok(guarded(|| self.inner.detector.classify(&x))?.into())
+    }
+    /// Whether an end-of-skill signal shows success, a known failure, or a novel state:
+    /// returns (success, failure, verdict).
+    fn judge(
+        &self,
+        py: Python<'_>,
+        skill: usize,
+        x: &Bound<'_, PyAny>,
+    ) -> PyResult<(bool, bool, PyVerdict)> {
+        let x = vector(py, "x", x)?;
+        let o = guarded(|| self.inner.judge(skill, &x))?;
+        Ok((o.success, o.failure, o.verdict.into()))
+    }
+    fn to_dot(&self) -> String {
+        self.inner.to_dot()
+    }
+    fn save(&self, path: PathBuf) -> PyResult<()> {
+        guarded(|| {
+            core::save(
+                &path,
+                &self.task,
+                &Document::ManipulationGraph(self.inner.clone()),
+            )
+        })
+    }
+    #[staticmethod]
+    fn load(path: PathBuf) -> PyResult<Self> {
+        match load_document(path.clone())? {
+            (task, Document::ManipulationGraph(inner)) => Ok(Self {
+                inner,
+                task,
+                labels: Vec::new(),
+            }),
+            (_, other) => Err(wrong_kind(&path, &other, "manipulation_graph")),
+        }
+    }
+    fn __repr__(&self) -> String {
+        format!(
+            "ManipulationGraph(task={:?}, skills={}, modes={})",
+            self.task,
+            self.inner.skills.num_skills(),
+            self.inner.modes.len()
+        )
+    }
+}
+
+/// The kind a graph file holds: "skill_graph", "manipulation_graph" or "mode_detector".
+#[pyfunction]
+fn graph_file_kind(path: PathBuf) -> PyResult<(String, String)> {
+    let (task, doc) = load_document(path)?;
+    Ok((doc.kind().to_string(), task))
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PySkillGraph>()?;
+    m.add_class::<PyModeDetector>()?;
+    m.add_class::<PyVerdict>()?;
+    m.add_class::<PyManipulationGraph>()?;
+    m.add_function(wrap_pyfunction!(graph_file_kind, m)?)?;
+    m.add("GRAPH_SCHEMA_VERSION", core::SCHEMA_VERSION)?;
+    Ok(())
+}

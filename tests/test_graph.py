@@ -1,0 +1,282 @@
+"""Skill graphs, modes and manipulation graphs on segment sets with a known answer, and the
+graph file format."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import manigraph as mg
+
+GOALS = np.array(
+    [
+        [0.00, 0.00, 0.20, np.pi, 0.0, 0.0],  # reach
+        [0.30, 0.00, 0.20, np.pi, 0.0, 0.0],  # close
+        [0.30, 0.00, 0.05, np.pi, 0.0, 0.0],  # pinch
+        [0.30, 0.00, 0.35, np.pi, 0.0, 0.5],  # lift
+        [0.30, 0.30, 0.05, np.pi, 0.0, 0.0],  # place
+    ]
+)
+
+
+def segment_set(sequences, seed=0, noise=0.004, overseg_every=0):
+    """Segments whose final poses sit near GOALS[skill], demonstration by demonstration."""
+    rng = np.random.default_rng(seed)
+    poses, demo, start = [], [], []
+    for d, seq in enumerate(sequences):
+        t = 0
+        for i, skill in enumerate(seq):
+            reps = 2 if overseg_every and (d + i) % overseg_every == 0 else 1
+            for _ in range(reps):
+                p = GOALS[skill].copy()
+                p[:3] += rng.normal(0, noise, 3)
+                p[3:] += rng.normal(0, 0.02, 3)
+                p[3:] = (p[3:] + np.pi) % (2 * np.pi) - np.pi  # roll near +-pi wraps
+                poses.append(p)
+                demo.append(d)
+                start.append(t)
+                t += 50
+    return np.array(poses), np.array(demo), np.array(start)
+
+
+def edge_map(g):
+    return {(e["from"], e["to"]): e["probability"] for e in g.edges}
+
+
+def relabel(g, sequences):
+    """Map of graph skill ids to GOALS indices, from the first demonstration."""
+    nodes = g.nodes
+    return {
+        n["id"]: int(np.argmin(np.linalg.norm(GOALS[:, :3] - np.array(n["goal_pose"])[:3], axis=1)))
+        for n in nodes
+    }
+
+
+def test_chain_of_three_with_oversegmentation():
+    seqs = [[0, 1, 2]] * 10
+    poses, demo, start = segment_set(seqs, overseg_every=4)
+    g = mg.SkillGraph.build(poses, demo, start, task="unscrew")
+    assert g.num_skills == 3
+    assert (g.assignments == -1).sum() == len(poses) - 30
+    m = relabel(g, seqs)
+    edges = {(m[a], m[b]): p for (a, b), p in edge_map(g).items()}
+    assert edges == {(0, 1): 1.0, (1, 2): 1.0}
+    assert g.end_probability[[k for k, v in m.items() if v == 2][0]] == 1.0
+    path = g.sample_traversal(seed=3)
+    assert [m[s] for s in path] == [0, 1, 2]
+
+
+def test_graph_of_five_with_an_optional_detour():
+    seqs = [[0, 1, 2, 3, 4]] * 8 + [[0, 1, 2, 4]] * 2
+    poses, demo, start = segment_set(seqs, seed=1)
+    g = mg.SkillGraph.build(poses, demo, start, task="grasp")
+    assert g.num_skills == 5
+    m = relabel(g, seqs)
+    edges = {(m[a], m[b]): p for (a, b), p in edge_map(g).items()}
+    assert edges == pytest.approx({(0, 1): 1.0, (1, 2): 1.0, (2, 3): 0.8, (2, 4): 0.2, (3, 4): 1.0})
+    inv = {v: k for k, v in m.items()}
+    main = [inv[s] for s in [0, 1, 2, 3, 4]]
+    detour = [inv[s] for s in [0, 1, 2, 4]]
+    assert g.traversal_probability(main) == pytest.approx(0.8)
+    assert g.traversal_probability(detour) == pytest.approx(0.2)
+    counts = {}
+    for seed in range(400):
+        key = tuple(m[s] for s in g.sample_traversal(seed=seed))
+        counts[key] = counts.get(key, 0) + 1
+    assert set(counts) == {(0, 1, 2, 3, 4), (0, 1, 2, 4)}
+    assert 0.7 < counts[(0, 1, 2, 3, 4)] / 400 < 0.9
+    T = g.transition_matrix
+    np.testing.assert_allclose(T.sum(axis=1) + g.end_probability, 1.0)
+
+
+def test_goal_poses_average_wrapped_angles():
+    seqs = [[0, 1]] * 12
+    poses, demo, start = segment_set(seqs, seed=2)
+    assert np.any(poses[:, 3] > 3.0) and np.any(poses[:, 3] < -3.0)
+    g = mg.SkillGraph.build(poses, demo, start)
+    assert g.num_skills == 2
+    for node in g.nodes:
+        assert abs(abs(node["goal_pose"][3]) - np.pi) < 0.05
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    n_demos=st.integers(2, 8),
+    detour=st.integers(0, 3),
+    seed=st.integers(0, 1000),
+)
+def test_assignments_partition_and_probabilities_sum_to_one(n_demos, detour, seed):
+    seqs = [[0, 1, 2, 3]] * n_demos + [[0, 2, 3]] * detour
+    poses, demo, start = segment_set(seqs, seed=seed)
+    g = mg.SkillGraph.build(poses, demo, start)
+    kept = g.assignments[g.assignments >= 0]
+    assert set(kept) == set(range(g.num_skills))
+    np.testing.assert_allclose(g.transition_matrix.sum(axis=1) + g.end_probability, 1.0)
+    assert g.start_probability.sum() == pytest.approx(1.0)
+
+
+def exploration_set(seed=0):
+    """Tactile features after 3 skills: each skill's nominal runs in its own contact state,
+    skill 2's perturbed runs (the object slipped) in a failure state."""
+    rng = np.random.default_rng(seed)
+    centres = {
+        "free": np.zeros(8),
+        "pinch": np.r_[np.full(4, 3.0), np.zeros(4)],
+        "lifted": np.r_[np.full(4, 3.0), np.full(4, 2.0)],
+        "slipped": np.r_[np.full(4, 0.5), np.full(4, -2.5)],
+    }
+    rows, skills, nominal = [], [], []
+    for skill, state, is_nominal, n in [
+        (0, "free", True, 10),
+        (1, "pinch", True, 10),
+        (2, "lifted", True, 10),
+        (2, "slipped", False, 10),
+    ]:
+        rows.append(centres[state] + rng.normal(0, 0.15, (n, 8)))
+        skills += [skill] * n
+        nominal += [is_nominal] * n
+    return np.vstack(rows), np.array(skills), np.array(nominal), centres
+
+
+@pytest.fixture
+def manipulation():
+    poses, demo, start = segment_set([[0, 1, 2]] * 8, seed=5)
+    sg = mg.SkillGraph.build(poses, demo, start, task="grasp")
+    feats, skills, nominal, centres = exploration_set()
+    m = {
+        n["id"]: int(np.argmin(np.linalg.norm(GOALS[:, :3] - np.array(n["goal_pose"])[:3], axis=1)))
+        for n in sg.nodes
+    }
+    inv = {v: k for k, v in m.items()}
+    skills = np.array([inv[s] for s in skills])
+    graph = mg.ManipulationGraph.build(sg, feats, skills, nominal)
+    return graph, feats, skills, nominal, centres, inv
+
+
+def test_modes_success_and_failure(manipulation):
+    graph, feats, skills, nominal, centres, inv = manipulation
+    assert graph.num_modes == 4
+    kinds = sorted(m["kind"] for m in graph.modes)
+    assert kinds == ["failure", "success", "success", "success"]
+    s2 = inv[2]
+    ok = graph.success_mode(s2)
+    (fail,) = graph.failure_modes(s2)
+    assert graph.modes[ok]["kind"] == "success" and graph.modes[fail]["kind"] == "failure"
+    assert graph.is_failure(s2, fail) and not graph.is_failure(s2, ok)
+    assert graph.goal_skill == s2
+    assert graph.distance_to_goal(inv[0]) == 2 and graph.distance_to_goal(s2) == 0
+    assert graph.next_skills(inv[1]) == [(s2, 1.0)]
+    success, failure, verdict = graph.judge(s2, centres["lifted"] + 0.05)
+    assert success and not failure and verdict.confidence > 0.99
+    success, failure, verdict = graph.judge(s2, centres["slipped"])
+    assert failure and not success and verdict.mode == fail
+
+
+def test_novel_states_are_flagged_not_forced(manipulation):
+    graph, *_ = manipulation
+    verdict = graph.classify(np.full(8, -6.0))
+    assert verdict.novel and verdict.mode is None
+    success, failure, _ = graph.judge(graph.goal_skill, np.full(8, -6.0))
+    assert not success and not failure
+
+
+def test_unknown_skill_or_mode_and_bad_features(manipulation):
+    graph, *_ = manipulation
+    with pytest.raises(mg.InvalidParameterError, match="unknown mode"):
+        graph.is_failure(0, 17)
+    with pytest.raises(mg.InvalidParameterError, match="unknown skill"):
+        graph.success_mode(9)
+    with pytest.raises(mg.ShapeError):
+        graph.classify(np.zeros(3))
+    with pytest.raises(mg.NonFiniteError):
+        graph.classify(np.r_[np.zeros(7), np.nan])
+
+
+def test_mode_detector_alone():
+    feats, _, _, _ = exploration_set(1)
+    labels = np.repeat(np.arange(4), 10)
+    det = mg.ModeDetector.fit(feats, labels)
+    assert det.num_modes == 4
+    assert [det.classify(f).mode for f in feats[::10]] == [0, 1, 2, 3]
+    with pytest.raises(mg.InvalidParameterError, match="every mode"):
+        mg.ModeDetector.fit(feats, np.where(labels == 1, 5, labels))
+    with pytest.raises(mg.ShapeError):
+        mg.ModeDetector.fit(feats, labels[:-1])
+
+
+def test_files_round_trip(tmp_path, manipulation):
+    graph, feats, *_ = manipulation
+    path = tmp_path / "grasp.graph.json"
+    graph.save(path)
+    back = mg.load_graph(path)
+    assert isinstance(back, mg.ManipulationGraph) and back.task == "grasp"
+    assert back.modes == graph.modes and back.skill_graph.edges == graph.skill_graph.edges
+    for f in feats[::7]:
+        assert back.classify(f).mode == graph.classify(f).mode
+    sg_path = tmp_path / "skills.json"
+    graph.skill_graph.save(sg_path)
+    sg = mg.SkillGraph.load(sg_path)
+    assert sg.nodes == graph.skill_graph.nodes
+    det_path = tmp_path / "det.json"
+    mg.ModeDetector.fit(feats, graph.labels).save(det_path)
+    assert isinstance(mg.load_graph(det_path), mg.ModeDetector)
+    assert not list(tmp_path.glob(".*")), "no temporary files left"
+    dot = graph.to_dot()
+    assert dot.startswith("digraph") and "failure mode" in dot and "->" in dot
+    nx_graph = mg.to_networkx(graph)
+    assert nx_graph.number_of_nodes() == 3 and nx_graph.number_of_edges() == 2
+    assert nx_graph.graph["goal_skill"] == graph.goal_skill
+
+
+def test_bad_files(tmp_path, manipulation):
+    graph, *_ = manipulation
+    path = tmp_path / "g.json"
+    graph.save(path)
+    text = path.read_text()
+    cases = {
+        "truncated": (text[: len(text) // 2], "truncated"),
+        "garbage": ("not json at all", "not a manigraph file"),
+        "other": (json.dumps({"format": "other"}), "not a manigraph file"),
+    }
+    doc = json.loads(text)
+    doc["schema_version"] = 99
+    cases["newer"] = (json.dumps(doc), "newer manigraph")
+    doc = json.loads(text)
+    doc["data"]["skills"]["edges"][0]["to"] = 42
+    cases["inconsistent"] = (json.dumps(doc), "missing skill")
+    doc = json.loads(text)
+    del doc["data"]["goal_skill"]
+    cases["malformed"] = (json.dumps(doc), "malformed")
+    for name, (content, pattern) in cases.items():
+        bad = tmp_path / f"{name}.json"
+        bad.write_text(content)
+        with pytest.raises(mg.GraphFileError, match=pattern):
+            mg.ManipulationGraph.load(bad)
+    with pytest.raises(mg.GraphFileError, match="holds a manipulation_graph"):
+        mg.SkillGraph.load(path)
+    with pytest.raises(mg.GraphFileError, match="cannot be read"):
+        mg.load_graph(tmp_path / "missing.json")
+    with pytest.raises(mg.GraphFileError, match="cannot be written"):
+        graph.save(tmp_path / "no" / "such" / "dir.json")
+    assert path.read_text() == text, "a failed save leaves the existing file alone"
+
+
+def test_bad_segment_input():
+    with pytest.raises(mg.EmptyInputError):
+        mg.SkillGraph.build(np.zeros((0, 6)), np.zeros(0))
+    with pytest.raises(mg.ShapeError, match=r"\(N, 6\)"):
+        mg.SkillGraph.build(np.zeros((4, 3)), np.zeros(4))
+    with pytest.raises(mg.ShapeError, match="demo"):
+        mg.SkillGraph.build(np.zeros((4, 6)), np.zeros(3))
+    poses = np.zeros((4, 6))
+    poses[1, 2] = np.nan
+    with pytest.raises(mg.NonFiniteError):
+        mg.SkillGraph.build(poses, np.arange(4))
+    with pytest.raises(mg.InvalidParameterError, match="demo"):
+        mg.SkillGraph.build(np.zeros((2, 6)), np.array([0.5, 1]))
+    one = mg.SkillGraph.build(np.zeros((1, 6)), np.zeros(1))
+    assert one.num_skills == 1 and one.end_probability[0] == 1.0
