@@ -280,3 +280,29 @@ def test_bad_segment_input():
         mg.SkillGraph.build(np.zeros((2, 6)), np.array([0.5, 1]))
     one = mg.SkillGraph.build(np.zeros((1, 6)), np.zeros(1))
     assert one.num_skills == 1 and one.end_probability[0] == 1.0
+
+
+def test_segments_from_bocpd_output_feed_the_skill_graph():
+    rng = np.random.default_rng(0)
+    tables = []
+    for d in range(6):
+        # Three still phases at three goal poses, so BOCPD-style changepoints at 40 and 80.
+        pose = np.vstack([np.tile(GOALS[s], (40, 1)) for s in (0, 1, 2)])
+        pose[:, :3] += rng.normal(0, 0.002, (120, 3))
+        force = np.zeros((120, 6))
+        force[80:, 2] = -3.0
+        tables.append(mg.segments_from_changepoints([40, 80], pose, force, demo=d))
+    t = tables[0]
+    assert list(t["start"]) == [0, 40, 80] and list(t["end"]) == [40, 80, 120]
+    assert t["target_force"][1, 2] == -3.0  # 10 frames after the end of segment 1
+    cat = {k: np.concatenate([tb[k] for tb in tables]) for k in ("final_pose", "demo", "start")}
+    g = mg.SkillGraph.build(
+        cat["final_pose"],
+        cat["demo"],
+        cat["start"],
+        np.concatenate([tb["target_pose"] for tb in tables]),
+        np.concatenate([tb["target_force"] for tb in tables]),
+    )
+    assert g.num_skills == 3 and len(g.edges) == 2
+    with pytest.raises(mg.InvalidParameterError, match="changepoints"):
+        mg.segments_from_changepoints([80, 40], np.zeros((120, 6)))

@@ -27,6 +27,7 @@ from manigraph._core import (
     SpectralResult,
     Standardizer,
     __version__,
+    segments_from_changepoints,
     spectral_clustering,
 )
 from manigraph.cluster import SpectralClustering
@@ -68,6 +69,7 @@ __all__ = [
     "load_graph",
     "score_events",
     "segment",
+    "segments_from_changepoints",
     "spectral_clustering",
     "to_networkx",
 ]

@@ -256,3 +256,11 @@ class ManipulationGraph:
     def load(path: str | PathLike[str]) -> ManipulationGraph: ...
 
 def graph_file_kind(path: str | PathLike[str]) -> tuple[str, str]: ...
+def segments_from_changepoints(
+    changepoints: ArrayLike,
+    pose: ArrayLike,
+    force: ArrayLike | None = None,
+    *,
+    target_delay: int = 10,
+    demo: int = 0,
+) -> dict[str, NDArray[np.float64] | NDArray[np.int64] | None]: ...

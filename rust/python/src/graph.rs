@@ -488,6 +488,73 @@ impl PyManipulationGraph {
     }
 }
 
+/// Cuts one demonstration at its changepoints into segments: a dict of arrays `demo`,
+/// `start`, `end` (frames, end exclusive), `final_pose` (N, 6), and the controller targets
+/// `target_pose` / `target_force` (N, 6) read `target_delay` frames after each segment's last
+/// frame (10 frames = 100 ms at 100 Hz, as in the papers; `target_force` is None without
+/// `force`). The arrays feed `SkillGraph.build`.
+#[pyfunction]
+#[pyo3(signature = (changepoints, pose, force=None, *, target_delay=10, demo=0))]
+fn segments_from_changepoints<'py>(
+    py: Python<'py>,
+    changepoints: &Bound<'_, PyAny>,
+    pose: &Bound<'_, PyAny>,
+    force: Option<&Bound<'_, PyAny>>,
+    target_delay: usize,
+    demo: usize,
+) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+    let cps = indices(py, "changepoints", changepoints)?;
+    let (pose, rows, cols) = matrix(py, "pose", pose)?;
+    if cols != 6 {
+        return Err(to_py(Error::shape(
+            "pose",
+            "shape (T, 6)",
+            format!("shape ({rows}, {cols})"),
+        )));
+    }
+    let force = force
+        .map(|f| matrix(py, "force", f).map(|m| m.0))
+        .transpose()?;
+    let segs = guarded(|| {
+        core::segments_from_changepoints(demo, &cps, &pose, force.as_deref(), target_delay)
+    })?;
+    let n = segs.len();
+    let table = |f: &dyn Fn(&Segment) -> Option<[f64; 6]>| -> Option<Vec<f64>> {
+        segs.iter()
+            .map(f)
+            .collect::<Option<Vec<_>>>()
+            .map(|v| v.concat())
+    };
+    let arr = |v: Vec<f64>| {
+        numpy::ndarray::Array2::from_shape_vec((n, 6), v)
+            .expect("n x 6 by construction")
+            .into_pyarray(py)
+    };
+    let out = pyo3::types::PyDict::new(py);
+    out.set_item("demo", vec![demo as i64; n].into_pyarray(py))?;
+    out.set_item(
+        "start",
+        segs.iter()
+            .map(|s| s.start as i64)
+            .collect::<Vec<_>>()
+            .into_pyarray(py),
+    )?;
+    out.set_item(
+        "end",
+        segs.iter()
+            .map(|s| s.end as i64)
+            .collect::<Vec<_>>()
+            .into_pyarray(py),
+    )?;
+    out.set_item(
+        "final_pose",
+        arr(table(&|s| Some(s.final_pose)).expect("always present")),
+    )?;
+    out.set_item("target_pose", table(&|s| s.target_pose).map(arr))?;
+    out.set_item("target_force", table(&|s| s.target_force).map(arr))?;
+    Ok(out)
+}
+
 /// The kind a graph file holds: "skill_graph", "manipulation_graph" or "mode_detector".
 #[pyfunction]
 fn graph_file_kind(path: PathBuf) -> PyResult<(String, String)> {
@@ -501,6 +568,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyVerdict>()?;
     m.add_class::<PyManipulationGraph>()?;
     m.add_function(wrap_pyfunction!(graph_file_kind, m)?)?;
+    m.add_function(wrap_pyfunction!(segments_from_changepoints, m)?)?;
     m.add("GRAPH_SCHEMA_VERSION", core::SCHEMA_VERSION)?;
     Ok(())
 }

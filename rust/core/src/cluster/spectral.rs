@@ -16,7 +16,7 @@ use super::kmeans::kmeans;
 
 /// Above this many points the eigenvectors come from faer's partial (Lanczos) solver; below,
 /// the full decomposition is as fast and exact.
-const PARTIAL_EIGEN_ABOVE: usize = 300;
+const PARTIAL_EIGEN_ABOVE: usize = 600;
 
 /// Convergence tolerance of the partial solver: the embedding only has to separate clusters,
 /// and the eigengap only has to be read to a few digits.
@@ -30,9 +30,11 @@ pub struct SpectralOptions {
     /// Bounds of the eigengap search (the trivial first gap, k = 1, is skipped by default).
     pub min_clusters: usize,
     pub max_clusters: usize,
-    /// Kernel width; None uses the median, over points, of the distance to their 7th nearest
-    /// neighbour (Zelnik-Manor & Perona's local scale, pooled): a within-cluster scale, where
-    /// the median pairwise distance would be a between-cluster one and blur the clusters.
+    /// Kernel width; None uses the median, over points, of the distance to their k-th nearest
+    /// neighbour with `k = min(7, max(1, floor(sqrt(n))))` (Zelnik-Manor & Perona's local
+    /// scale, pooled): a within-cluster scale, where the median pairwise distance would be a
+    /// between-cluster one and blur the clusters. k shrinks with n so that it stays inside a
+    /// cluster of a small data set (6 demonstrations give clusters of 6 segments).
     pub sigma: Option<f64>,
     pub seed: u64,
     /// k-means++ restarts; the lowest inertia wins.
@@ -66,16 +68,27 @@ pub struct SpectralResult {
     pub sigma: f64,
 }
 
-/// The neighbour whose distance sets the default kernel width.
-const NEIGHBOUR_FOR_SCALE: usize = 7;
+/// The neighbour whose distance sets the default kernel width (see `SpectralOptions::sigma`).
+fn neighbour_for_scale(n: usize) -> usize {
+    ((n as f64).sqrt().floor() as usize).clamp(1, 7)
+}
 
-/// Each point's distance to its k-th nearest other point.
+/// Each point's distance to its k-th nearest distinct point (duplicates carry no scale), or
+/// to its farthest one when fewer are distinct; points with no distinct neighbour are skipped.
 fn knn_distances(d2: &[f64], n: usize, k: usize) -> Vec<f64> {
     (0..n)
-        .map(|i| {
-            let mut row: Vec<f64> = (0..n).filter(|&j| j != i).map(|j| d2[i * n + j]).collect();
-            let (_, kth, _) = row.select_nth_unstable_by(k - 1, f64::total_cmp);
-            kth.sqrt()
+        .filter_map(|i| {
+            let mut row: Vec<f64> = d2[i * n..(i + 1) * n]
+                .iter()
+                .copied()
+                .filter(|&v| v > 0.0)
+                .collect();
+            if row.is_empty() {
+                return None;
+            }
+            let kk = k.min(row.len());
+            let (_, kth, _) = row.select_nth_unstable_by(kk - 1, f64::total_cmp);
+            Some(kth.sqrt())
         })
         .collect()
 }
@@ -168,7 +181,7 @@ pub fn spectral_clustering(
         };
     }
     let sigma = options.sigma.unwrap_or_else(|| {
-        let m = median(knn_distances(&d2, n, NEIGHBOUR_FOR_SCALE.min(n - 1)));
+        let m = median(knn_distances(&d2, n, neighbour_for_scale(n).min(n - 1)));
         if m > 0.0 {
             m
         } else {

@@ -428,10 +428,11 @@ mod tests {
         }
     }
 
-    fn jitter(p: Pose, j: f64) -> Pose {
+    fn jitter(p: Pose, seed: f64) -> Pose {
+        let mut rng = SplitMix64::new((seed * 1e6) as u64);
         let mut q = p;
-        for (i, v) in q.iter_mut().enumerate() {
-            *v += j * (((i * 31 + (j * 1e6) as usize) % 7) as f64 - 3.0) * 1e-3;
+        for v in &mut q {
+            *v += 0.004 * (rng.next_f64() - 0.5);
         }
         q
     }
