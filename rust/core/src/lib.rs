@@ -3,11 +3,13 @@
 //! - [`bocpd`]: Bayesian online changepoint detection with a joint multivariate Student-t
 //!   (Normal-Inverse-Wishart) model or independent Normal-Gamma channels.
 //! - [`cluster`]: spectral clustering (eigengap-chosen k) and k-means++.
+//! - [`contact`]: contact-state templates, slot classification and the task grammar (002).
 //! - [`graph`]: skill graphs, modes and their detector, manipulation graphs, the file format.
 //! - [`standardize`]: per-channel standardisation.
 
 pub mod bocpd;
 pub mod cluster;
+pub mod contact;
 pub mod cpu;
 pub mod error;
 pub mod graph;

@@ -5,6 +5,7 @@ use pyo3::prelude::*;
 mod arrays;
 mod bocpd;
 mod cluster;
+mod contact;
 mod errors;
 mod graph;
 
@@ -14,6 +15,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     bocpd::register(m)?;
     cluster::register(m)?;
     graph::register(m)?;
+    contact::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
