@@ -223,9 +223,9 @@ pub fn spectral_clustering(
     let shifted = Mat::<f64>::from_fn(n, n, |i, j| {
         affinity[i * n + j] * inv_sqrt_deg[i] * inv_sqrt_deg[j] + if i == j { 1.0 } else { 0.0 }
     });
-    let (mu, vectors) = top_eigenpairs(&shifted, wanted)?;
+    let mut spec = spectrum(&shifted, wanted)?;
     clear_upper_vector_state();
-    let eigenvalues: Vec<f64> = mu.iter().map(|m| (2.0 - m).max(0.0)).collect();
+    let eigenvalues: Vec<f64> = spec.top.iter().map(|t| (2.0 - t.0).max(0.0)).collect();
 
     let k = match options.n_clusters {
         Some(k) => k,
@@ -241,6 +241,8 @@ pub fn spectral_clustering(
                 .unwrap_or(1)
         }
     };
+    let vectors = top_eigenvectors(&mut spec, n, k, &degree)?;
+    clear_upper_vector_state();
     // Random-walk eigenvectors v = D^-1/2 u, as the embedding (Shi & Malik).
     let mut embedding = vec![0.0; n * k];
     for i in 0..n {
@@ -292,42 +294,107 @@ fn components(shifted: &Mat<f64>) -> Vec<Vec<usize>> {
     out
 }
 
-/// The `m` largest eigenvalues (descending) of `M + I` with their eigenvectors (columns), with
-/// deterministic signs. A graph of c (nearly) disconnected components has the top eigenvalue
-/// 2 about c times over, a multiplicity a Krylov solver started from one vector cannot
-/// resolve; so each component is decomposed on its own and the results merged, which is
-/// also faster.
-fn top_eigenpairs(a: &Mat<f64>, m: usize) -> Result<(Vec<f64>, Mat<f64>)> {
-    let n = a.nrows();
-    let mut pairs: Vec<(f64, Vec<usize>, Vec<f64>)> = Vec::new();
+/// One (nearly) disconnected component of the graph and its share of the spectrum.
+struct Component {
+    members: Vec<usize>,
+    /// `M + I` restricted to the component.
+    matrix: Mat<f64>,
+    /// Its largest eigenvalues, descending (at most the `m` asked for).
+    values: Vec<f64>,
+    /// Their eigenvectors, when the solver produced them anyway (the partial solver does).
+    vectors: Option<Mat<f64>>,
+}
+
+/// The top of the spectrum of `M + I`, component by component. A graph of c (nearly)
+/// disconnected components has the top eigenvalue 2 about c times over, a multiplicity that a
+/// Krylov solver started from one vector cannot resolve; one component at a time it is simple.
+/// Eigenvalues alone are computed first: they choose k, and only then are the eigenvectors
+/// that the embedding needs computed.
+struct Spectrum {
+    components: Vec<Component>,
+    /// The `m` largest eigenvalues overall, descending, as (value, component, rank in it).
+    top: Vec<(f64, usize, usize)>,
+}
+
+fn spectrum(a: &Mat<f64>, m: usize) -> Result<Spectrum> {
+    let mut comps = Vec::new();
     for members in components(a) {
         let s = members.len();
-        let sub = Mat::<f64>::from_fn(s, s, |i, j| a[(members[i], members[j])]);
+        let matrix = Mat::<f64>::from_fn(s, s, |i, j| a[(members[i], members[j])]);
         let want = m.min(s);
         let (values, vectors) = match (s > PARTIAL_EIGEN_ABOVE && 4 * want < s)
-            .then(|| partial_eigenpairs(&sub, want))
+            .then(|| partial_eigenpairs(&matrix, want))
             .flatten()
         {
-            Some(found) => found,
-            None => full_eigenpairs(&sub, want)?,
+            Some((values, vectors)) => (values, Some(vectors)),
+            None => {
+                let mut all =
+                    matrix
+                        .self_adjoint_eigenvalues(Side::Lower)
+                        .map_err(|e| Error::Config {
+                            name: "eigendecomposition".into(),
+                            reason: format!("did not converge ({e:?})"),
+                        })?;
+                all.reverse();
+                all.truncate(want);
+                (all, None)
+            }
         };
-        for (c, v) in values.into_iter().enumerate() {
-            let col: Vec<f64> = (0..s).map(|i| vectors[(i, c)]).collect();
-            pairs.push((v, members.clone(), col));
+        comps.push(Component {
+            members,
+            matrix,
+            values,
+            vectors,
+        });
+    }
+    let mut top: Vec<(f64, usize, usize)> = comps
+        .iter()
+        .enumerate()
+        .flat_map(|(c, comp)| comp.values.iter().enumerate().map(move |(r, v)| (*v, c, r)))
+        .collect();
+    top.sort_by(|x, y| y.0.total_cmp(&x.0).then(x.1.cmp(&y.1)).then(x.2.cmp(&y.2)));
+    top.truncate(m);
+    Ok(Spectrum {
+        components: comps,
+        top,
+    })
+}
+
+/// The eigenvectors of the `k` largest eigenvalues, as columns over all points, with
+/// deterministic signs. A component that contributes only its top eigenvalue contributes its
+/// known eigenvector `D^1/2 1` on its points; others are decomposed.
+fn top_eigenvectors(spec: &mut Spectrum, n: usize, k: usize, degree: &[f64]) -> Result<Mat<f64>> {
+    let mut vectors = Mat::<f64>::zeros(n, k);
+    for (c, comp) in spec.components.iter_mut().enumerate() {
+        let ranks: Vec<(usize, usize)> = spec.top[..k]
+            .iter()
+            .enumerate()
+            .filter(|(_, t)| t.1 == c)
+            .map(|(col, t)| (col, t.2))
+            .collect();
+        if ranks.is_empty() {
+            continue;
+        }
+        if ranks == [(ranks[0].0, 0)] && comp.vectors.is_none() {
+            let norm = comp.members.iter().map(|&i| degree[i]).sum::<f64>().sqrt();
+            for &i in &comp.members {
+                vectors[(i, ranks[0].0)] = degree[i].sqrt() / norm;
+            }
+            continue;
+        }
+        let need = ranks.iter().map(|r| r.1).max().expect("non-empty") + 1;
+        if comp.vectors.as_ref().is_none_or(|v| v.ncols() < need) {
+            comp.vectors = Some(full_eigenpairs(&comp.matrix, need)?.1);
+        }
+        let v = comp.vectors.as_ref().expect("set above");
+        for &(col, rank) in &ranks {
+            for (row, &i) in comp.members.iter().enumerate() {
+                vectors[(i, col)] = v[(row, rank)];
+            }
         }
     }
-    pairs.sort_by(|x, y| y.0.total_cmp(&x.0));
-    pairs.truncate(m);
-    let values: Vec<f64> = pairs.iter().map(|p| p.0).collect();
-    let mut vectors = Mat::<f64>::zeros(n, pairs.len());
-    for (c, (_, members, col)) in pairs.iter().enumerate() {
-        for (i, v) in members.iter().zip(col) {
-            vectors[(*i, c)] = *v;
-        }
-    }
-    let m = pairs.len();
     // Fix each eigenvector's sign by its largest entry, so results do not flip between solvers.
-    for c in 0..m {
+    for c in 0..k {
         let (mut best, mut idx) = (0.0f64, 0);
         for i in 0..n {
             if vectors[(i, c)].abs() > best {
@@ -341,7 +408,7 @@ fn top_eigenpairs(a: &Mat<f64>, m: usize) -> Result<(Vec<f64>, Mat<f64>)> {
             }
         }
     }
-    Ok((values, vectors))
+    Ok(vectors)
 }
 
 /// All of a small matrix's eigenpairs, the `m` largest kept (descending).
