@@ -4,6 +4,7 @@
 //!   (Normal-Inverse-Wishart) model or independent Normal-Gamma channels.
 //! - [`cluster`]: spectral clustering (eigengap-chosen k) and k-means++.
 //! - [`contact`]: contact-state templates, slot classification and the task grammar (002).
+//! - [`sparse`]: Batch-OMP sparse coding and K-SVD dictionaries (for ST-HMP, 001 §3.4).
 //! - [`graph`]: skill graphs, modes and their detector, manipulation graphs, the file format.
 //! - [`standardize`]: per-channel standardisation.
 
@@ -14,6 +15,7 @@ pub mod cpu;
 pub mod error;
 pub mod graph;
 pub mod rng;
+pub mod sparse;
 pub mod special;
 pub mod standardize;
 

@@ -29,8 +29,10 @@ from manigraph._core import (
     Standardizer,
     TaskGrammar,
     __version__,
+    ksvd,
     segments_from_changepoints,
     slot_patterns,
+    sparse_encode,
     spectral_clustering,
 )
 from manigraph.cluster import SpectralClustering
@@ -42,6 +44,7 @@ from manigraph.segmentation import (
     score_events,
     segment,
 )
+from manigraph.sparse import KSVD
 
 __all__ = [
     "Bocpd",
@@ -52,6 +55,7 @@ __all__ = [
     "GraphFileError",
     "InternalError",
     "InvalidParameterError",
+    "KSVD",
     "ManigraphError",
     "ManipulationGraph",
     "ModalityPrior",
@@ -71,11 +75,13 @@ __all__ = [
     "Standardizer",
     "TaskGrammar",
     "__version__",
+    "ksvd",
     "load_graph",
     "score_events",
     "segment",
     "segments_from_changepoints",
     "slot_patterns",
+    "sparse_encode",
     "spectral_clustering",
     "to_networkx",
 ]

@@ -1,0 +1,66 @@
+//! Python access to Batch-OMP and K-SVD; the estimator wrapper is in `manigraph/sparse.py`.
+
+use manigraph_core::Error;
+use manigraph_core::sparse::{self as core, KsvdOptions};
+use numpy::{IntoPyArray, PyArray2};
+use pyo3::prelude::*;
+
+use crate::arrays::matrix;
+use crate::errors::{guarded, to_py};
+
+/// Sparse codes (n, m) of the rows of X (n, f) over a dictionary (m, f) with unit-norm rows,
+/// at most `n_nonzero_coefs` nonzeros each (Batch-OMP; the GIL is released meanwhile).
+#[pyfunction]
+#[pyo3(signature = (x, dictionary, n_nonzero_coefs))]
+fn sparse_encode<'py>(
+    py: Python<'py>,
+    x: &Bound<'_, PyAny>,
+    dictionary: &Bound<'_, PyAny>,
+    n_nonzero_coefs: usize,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (x, n, f) = matrix(py, "X", x)?;
+    let (d, m, fd) = matrix(py, "dictionary", dictionary)?;
+    if fd != f {
+        return Err(to_py(Error::shape(
+            "dictionary",
+            format!("atoms of {f} features, like X"),
+            format!("{fd} features"),
+        )));
+    }
+    let codes = py.detach(|| guarded(|| core::batch_omp(&x, n, &d, m, f, n_nonzero_coefs)))?;
+    Ok(numpy::ndarray::Array2::from_shape_vec((n, m), codes)
+        .expect("n x m by construction")
+        .into_pyarray(py))
+}
+
+/// Learns a (n_atoms, f) dictionary from the rows of X by K-SVD; returns it with the RMS
+/// reconstruction error after each iteration.
+#[pyfunction]
+#[pyo3(signature = (x, n_atoms=100, sparsity=4, n_iter=10, seed=0))]
+fn ksvd<'py>(
+    py: Python<'py>,
+    x: &Bound<'_, PyAny>,
+    n_atoms: usize,
+    sparsity: usize,
+    n_iter: usize,
+    seed: u64,
+) -> PyResult<(Bound<'py, PyArray2<f64>>, Vec<f64>)> {
+    let (x, n, f) = matrix(py, "X", x)?;
+    let options = KsvdOptions {
+        atoms: n_atoms,
+        sparsity,
+        iterations: n_iter,
+        seed,
+    };
+    let (dict, errors) = py.detach(|| guarded(|| core::ksvd(&x, n, f, &options)))?;
+    let dict = numpy::ndarray::Array2::from_shape_vec((n_atoms, f), dict)
+        .expect("atoms x f by construction")
+        .into_pyarray(py);
+    Ok((dict, errors))
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(sparse_encode, m)?)?;
+    m.add_function(wrap_pyfunction!(ksvd, m)?)?;
+    Ok(())
+}
