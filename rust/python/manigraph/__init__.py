@@ -14,6 +14,7 @@ from manigraph._core import (
     GraphFileError,
     InternalError,
     InvalidParameterError,
+    LinearSvmModel,
     ManigraphError,
     ManipulationGraph,
     ModeDetector,
@@ -45,6 +46,7 @@ from manigraph.segmentation import (
     segment,
 )
 from manigraph.sparse import KSVD
+from manigraph.svm import LinearSVC
 
 __all__ = [
     "Bocpd",
@@ -56,6 +58,8 @@ __all__ = [
     "InternalError",
     "InvalidParameterError",
     "KSVD",
+    "LinearSVC",
+    "LinearSvmModel",
     "ManigraphError",
     "ManipulationGraph",
     "ModalityPrior",

@@ -300,3 +300,39 @@ def sparse_encode(
 def ksvd(
     x: ArrayLike, n_atoms: int = 100, sparsity: int = 4, n_iter: int = 10, seed: int = 0
 ) -> tuple[NDArray[np.float64], list[float]]: ...
+
+@final
+class LinearSvmModel:
+    @staticmethod
+    def fit_dense(
+        x: ArrayLike,
+        y: ArrayLike,
+        c: float = 1.0,
+        tol: float = 1e-4,
+        max_iter: int = 1000,
+        seed: int = 0,
+    ) -> LinearSvmModel: ...
+    @staticmethod
+    def fit_csr(
+        data: ArrayLike,
+        indices: ArrayLike,
+        indptr: ArrayLike,
+        shape: tuple[int, int],
+        y: ArrayLike,
+        c: float = 1.0,
+        tol: float = 1e-4,
+        max_iter: int = 1000,
+        seed: int = 0,
+    ) -> LinearSvmModel: ...
+    def decision_dense(self, x: ArrayLike) -> NDArray[np.float64]: ...
+    def decision_csr(
+        self, data: ArrayLike, indices: ArrayLike, indptr: ArrayLike, shape: tuple[int, int]
+    ) -> NDArray[np.float64]: ...
+    @property
+    def classes(self) -> NDArray[np.int64]: ...
+    @property
+    def coef(self) -> NDArray[np.float64]: ...
+    @property
+    def intercept(self) -> NDArray[np.float64]: ...
+    @property
+    def n_iter(self) -> list[int]: ...

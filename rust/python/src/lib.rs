@@ -9,6 +9,7 @@ mod contact;
 mod errors;
 mod graph;
 mod sparse;
+mod svm;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -18,6 +19,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     graph::register(m)?;
     contact::register(m)?;
     sparse::register(m)?;
+    svm::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
