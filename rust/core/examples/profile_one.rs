@@ -1,4 +1,6 @@
-//! One BOCPD configuration in a loop, for profilers: `profile_one D MODE ROWS`.
+//! A profiling harness: one BOCPD configuration on a seeded piecewise series, for `perf record`.
+//! `cargo run --release --example profile_one -p manigraph-core -- D MODE ROWS` with MODE one of
+//! default, exact, top40, top100, top400.
 use manigraph_core::bocpd::*;
 use rand::SeedableRng;
 use rand::rngs::StdRng;

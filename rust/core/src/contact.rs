@@ -7,7 +7,7 @@ use std::collections::{BTreeMap, BTreeSet};
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result, check_finite};
+use crate::error::{Error, Result, check_rows};
 
 /// Activation of one hand region over a slot.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
@@ -87,20 +87,7 @@ pub fn slot_patterns(
     if slot_len == 0 {
         return Err(Error::invalid("slot_len", 0, "must be >= 1"));
     }
-    if data.is_empty() {
-        return Err(Error::Empty {
-            name: "tactile".into(),
-            what: "the tactile recording".into(),
-        });
-    }
-    if !data.len().is_multiple_of(regions) {
-        return Err(Error::shape(
-            "tactile",
-            format!("rows of {regions} region values"),
-            format!("{} values", data.len()),
-        ));
-    }
-    check_finite("tactile", data, regions, 0)?;
+    check_rows("tactile", "the tactile recording", data, regions, true)?;
     Ok(data
         .chunks(slot_len * regions)
         .map(|slot| {

@@ -87,3 +87,35 @@ pub(crate) fn check_finite(name: &str, data: &[f64], cols: usize, row_offset: us
         }),
     }
 }
+
+/// Validates a row-major block of rows of `cols` values: `cols >= 1`, at least one row, a whole
+/// number of rows, and (when `finite`) no NaN or infinity. Returns the number of rows.
+/// `what` names the data in the "empty" message ("the series", "the point set").
+pub(crate) fn check_rows(
+    name: &str,
+    what: &str,
+    data: &[f64],
+    cols: usize,
+    finite: bool,
+) -> Result<usize> {
+    if cols == 0 {
+        return Err(Error::invalid(format!("{name} columns"), 0, "must be >= 1"));
+    }
+    if data.is_empty() {
+        return Err(Error::Empty {
+            name: name.into(),
+            what: what.into(),
+        });
+    }
+    if !data.len().is_multiple_of(cols) {
+        return Err(Error::shape(
+            name,
+            format!("rows of {cols} values"),
+            format!("{} values in all", data.len()),
+        ));
+    }
+    if finite {
+        check_finite(name, data, cols, 0)?;
+    }
+    Ok(data.len() / cols)
+}

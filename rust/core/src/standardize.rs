@@ -1,7 +1,7 @@
 //! Per-channel standardisation, so that one default prior fits signals as different as positions
 //! in metres, forces in newtons and raw electrode counts (METHODS §2: per-modality scales).
 
-use crate::error::{Error, Result, check_finite};
+use crate::error::{Error, Result, check_rows};
 
 /// Channel means and standard deviations fitted on a series.
 #[derive(Debug, Clone, PartialEq)]
@@ -17,23 +17,7 @@ const RELATIVE_FLOOR: f64 = 1e-12;
 impl Standardizer {
     /// Fits on a row-major `rows x d` series.
     pub fn fit(data: &[f64], d: usize) -> Result<Self> {
-        if d == 0 {
-            return Err(Error::invalid("d", d, "must be >= 1"));
-        }
-        if data.is_empty() {
-            return Err(Error::Empty {
-                name: "X".into(),
-                what: "the series (no frames)".into(),
-            });
-        }
-        if !data.len().is_multiple_of(d) {
-            return Err(Error::shape(
-                "X",
-                format!("rows of {d} values"),
-                format!("{} values in all", data.len()),
-            ));
-        }
-        check_finite("X", data, d, 0)?;
+        check_rows("X", "the series (no frames)", data, d, true)?;
         let rows = (data.len() / d) as f64;
         let mut mean = vec![0.0; d];
         for x in data.chunks_exact(d) {

@@ -6,7 +6,7 @@
 //! so `r = t - start` and the run that started at a given frame is found by binary search.
 
 use crate::cpu::clear_upper_vector_state;
-use crate::error::{Error, Result, check_finite};
+use crate::error::{Error, Result, check_finite, check_rows};
 use crate::special::log_sum_exp;
 
 use std::cmp::Reverse;
@@ -492,19 +492,7 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
 
     fn check_series(&self, data: &[f64]) -> Result<usize> {
         let d = self.model.dim();
-        if data.is_empty() {
-            return Err(Error::Empty {
-                name: "X".into(),
-                what: "the series (no frames)".into(),
-            });
-        }
-        if !data.len().is_multiple_of(d) {
-            return Err(Error::shape(
-                "X",
-                format!("rows of {d} values"),
-                format!("{} values in all", data.len()),
-            ));
-        }
+        check_rows("X", "the series (no frames)", data, d, false)?;
         let rows = data.len() / d;
         for (row, x) in data.chunks_exact(d).enumerate() {
             self.check_frame(x, row)?;

@@ -9,7 +9,7 @@ use faer::matrix_free::eigen::{
 use faer::{Col, Mat, Par, Side};
 
 use crate::cpu::clear_upper_vector_state;
-use crate::error::{Error, Result, check_finite};
+use crate::error::{Error, Result, check_rows};
 use crate::special::exp_nonpositive;
 
 use super::kmeans::kmeans;
@@ -109,23 +109,7 @@ pub fn spectral_clustering(
     dim: usize,
     options: &SpectralOptions,
 ) -> Result<SpectralResult> {
-    if dim == 0 {
-        return Err(Error::invalid("dim", 0, "must be >= 1"));
-    }
-    if points.is_empty() {
-        return Err(Error::Empty {
-            name: "X".into(),
-            what: "the point set".into(),
-        });
-    }
-    if !points.len().is_multiple_of(dim) {
-        return Err(Error::shape(
-            "X",
-            format!("rows of {dim} values"),
-            format!("{} values in all", points.len()),
-        ));
-    }
-    check_finite("X", points, dim, 0)?;
+    check_rows("X", "the point set", points, dim, true)?;
     clear_upper_vector_state();
     let n = points.len() / dim;
     if let Some(k) = options.n_clusters

@@ -63,22 +63,34 @@ impl Default for ModeOptions {
     }
 }
 
+/// Per-feature mean and (population) variance of row-major `n x dim` features.
+fn column_moments(features: &[f64], dim: usize) -> (Vec<f64>, Vec<f64>) {
+    let n = (features.len() / dim) as f64;
+    let mean: Vec<f64> = (0..dim)
+        .map(|j| features.iter().skip(j).step_by(dim).sum::<f64>() / n)
+        .collect();
+    let var = (0..dim)
+        .map(|j| {
+            features
+                .iter()
+                .skip(j)
+                .step_by(dim)
+                .map(|v| (v - mean[j]) * (v - mean[j]))
+                .sum::<f64>()
+                / n
+        })
+        .collect();
+    (mean, var)
+}
+
 /// Per-feature z-scores, so that electrodes and vibration weigh alike in the affinities.
 fn standardise(features: &[f64], dim: usize) -> Vec<f64> {
-    let n = (features.len() / dim) as f64;
+    let (mean, var) = column_moments(features, dim);
     let mut out = features.to_vec();
-    for j in 0..dim {
-        let mean = features.iter().skip(j).step_by(dim).sum::<f64>() / n;
-        let var = features
-            .iter()
-            .skip(j)
-            .step_by(dim)
-            .map(|v| (v - mean) * (v - mean))
-            .sum::<f64>()
-            / n;
-        let sd = if var > 1e-24 { var.sqrt() } else { 1.0 };
-        for v in out.iter_mut().skip(j).step_by(dim) {
-            *v = (*v - mean) / sd;
+    for row in out.chunks_mut(dim) {
+        for ((v, m), s2) in row.iter_mut().zip(&mean).zip(&var) {
+            let sd = if *s2 > 1e-24 { s2.sqrt() } else { 1.0 };
+            *v = (*v - m) / sd;
         }
     }
     out
@@ -240,21 +252,12 @@ impl ModeDetector {
     pub fn fit(features: &[f64], dim: usize, labels: &[usize]) -> Result<Self> {
         check_features(features, dim, labels.len())?;
         let k = labels.iter().max().map_or(0, |m| m + 1);
-        let n = labels.len() as f64;
         // Variance floor: a fraction of each feature's overall variance, so a mode whose
         // training signals agree exactly on a feature does not become infinitely strict.
-        let floor: Vec<f64> = (0..dim)
-            .map(|j| {
-                let mean = features.iter().skip(j).step_by(dim).sum::<f64>() / n;
-                let var = features
-                    .iter()
-                    .skip(j)
-                    .step_by(dim)
-                    .map(|v| (v - mean) * (v - mean))
-                    .sum::<f64>()
-                    / n;
-                1e-2 * var + 1e-12
-            })
+        let floor: Vec<f64> = column_moments(features, dim)
+            .1
+            .iter()
+            .map(|v| 1e-2 * v + 1e-12)
             .collect();
         let mut models = Vec::new();
         for mode in 0..k {
