@@ -76,8 +76,14 @@ pub trait ConjugateModel: Send {
     fn dim(&self) -> usize;
     /// Number of [`Lanes`] in one block.
     fn block_len(&self) -> usize;
-    /// Writes the prior's statistics (a run with no observations) into one lane of a block.
-    fn write_prior(&self, block: &mut [Lanes], lane: usize);
+    /// The prior's statistics (a run with no observations), one value per block element.
+    fn prior_slot(&self) -> &[f64];
+    /// Writes the prior's statistics into one lane of a block.
+    fn write_prior(&self, block: &mut [Lanes], lane: usize) {
+        for (e, v) in block.iter_mut().zip(self.prior_slot()) {
+            e.0[lane] = *v;
+        }
+    }
     /// For every lane with `counts[lane] = Some(n)`, a run holding n observations: writes
     /// `log p(x | run)` to `out[lane]`, then absorbs `x` into the run. With `fresh = Some(l)`,
     /// lane l first starts over from the prior (its `counts` entry must be `Some(0)`): fused into

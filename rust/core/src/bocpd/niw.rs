@@ -236,10 +236,8 @@ impl ConjugateModel for NiwModel {
         slot_len(self.prior.dim())
     }
 
-    fn write_prior(&self, block: &mut [Lanes], lane: usize) {
-        for (e, v) in block.iter_mut().zip(&self.prior_slot) {
-            e.0[lane] = *v;
-        }
+    fn prior_slot(&self) -> &[f64] {
+        &self.prior_slot
     }
 
     fn predict_and_absorb(

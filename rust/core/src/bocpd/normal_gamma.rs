@@ -153,10 +153,8 @@ impl ConjugateModel for NormalGammaModel {
         2 * self.prior.dim() + 1
     }
 
-    fn write_prior(&self, block: &mut [Lanes], lane: usize) {
-        for (e, v) in block.iter_mut().zip(&self.prior_slot) {
-            e.0[lane] = *v;
-        }
+    fn prior_slot(&self) -> &[f64] {
+        &self.prior_slot
     }
 
     fn predict_and_absorb(
