@@ -5,6 +5,7 @@
 //! - [`cluster`]: spectral clustering (eigengap-chosen k) and k-means++.
 //! - [`contact`]: contact-state templates, slot classification and the task grammar (002).
 //! - [`sparse`]: Batch-OMP sparse coding and K-SVD dictionaries (for ST-HMP, 001 §3.4).
+//! - [`sthmp`]: ST-HMP and HMP features of tactile windows.
 //! - [`svm`]: linear SVM by dual coordinate descent, dense or CSR input.
 //! - [`graph`]: skill graphs, modes and their detector, manipulation graphs, the file format.
 //! - [`standardize`]: per-channel standardisation.
@@ -19,6 +20,7 @@ pub mod rng;
 pub mod sparse;
 pub mod special;
 pub mod standardize;
+pub mod sthmp;
 pub mod svm;
 
 pub use error::{Error, Result};

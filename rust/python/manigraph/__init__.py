@@ -30,11 +30,13 @@ from manigraph._core import (
     Standardizer,
     TaskGrammar,
     __version__,
+    hmp_features,
     ksvd,
     segments_from_changepoints,
     slot_patterns,
     sparse_encode,
     spectral_clustering,
+    st_hmp_features,
 )
 from manigraph.cluster import SpectralClustering
 from manigraph.graphs import load_graph, to_networkx
@@ -79,6 +81,7 @@ __all__ = [
     "Standardizer",
     "TaskGrammar",
     "__version__",
+    "hmp_features",
     "ksvd",
     "load_graph",
     "score_events",
@@ -87,5 +90,6 @@ __all__ = [
     "slot_patterns",
     "sparse_encode",
     "spectral_clustering",
+    "st_hmp_features",
     "to_networkx",
 ]

@@ -2,7 +2,8 @@
 
 use manigraph_core::Error;
 use manigraph_core::sparse::{self as core, KsvdOptions};
-use numpy::{IntoPyArray, PyArray2};
+use manigraph_core::sthmp::{self, ArrayShape};
+use numpy::{IntoPyArray, PyArray1, PyArray2};
 use pyo3::prelude::*;
 
 use crate::arrays::matrix;
@@ -59,7 +60,68 @@ fn ksvd<'py>(
     Ok((dict, errors))
 }
 
+fn window_of(py: Python<'_>, window: &Bound<'_, PyAny>) -> PyResult<(Vec<f64>, ArrayShape)> {
+    let arr = py
+        .import("numpy")?
+        .call_method1("ascontiguousarray", (window, "float64"))?;
+    let ndim: usize = arr.getattr("ndim")?.extract()?;
+    if ndim != 3 {
+        return Err(to_py(Error::shape(
+            "window",
+            "a 3-D array (frames, height, width)",
+            format!("{ndim}-D"),
+        )));
+    }
+    let shape: (usize, usize, usize) = arr.getattr("shape")?.extract()?;
+    let flat = arr.call_method1("reshape", (-1,))?;
+    let data = crate::arrays::vector(py, "window", &flat)?;
+    Ok((
+        data,
+        ArrayShape {
+            frames: shape.0,
+            height: shape.1,
+            width: shape.2,
+        },
+    ))
+}
+
+/// ST-HMP features (14 spatial x 15 temporal cells x atoms x 2 signs) of a (frames, height,
+/// width) window of one tactile array, coding every `patch x patch` neighbourhood over a
+/// dictionary (atoms, patch * patch) with `sparsity` nonzeros.
+#[pyfunction]
+#[pyo3(signature = (window, dictionary, sparsity=4, patch=3))]
+fn st_hmp_features<'py>(
+    py: Python<'py>,
+    window: &Bound<'_, PyAny>,
+    dictionary: &Bound<'_, PyAny>,
+    sparsity: usize,
+    patch: usize,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let (data, shape) = window_of(py, window)?;
+    let (d, atoms, _) = matrix(py, "dictionary", dictionary)?;
+    let f = py.detach(|| guarded(|| sthmp::st_hmp(&data, shape, &d, atoms, patch, sparsity)))?;
+    Ok(f.into_pyarray(py))
+}
+
+/// HMP features (the baseline): per-frame spatial pyramid pooling, frames concatenated.
+#[pyfunction]
+#[pyo3(signature = (window, dictionary, sparsity=4, patch=3))]
+fn hmp_features<'py>(
+    py: Python<'py>,
+    window: &Bound<'_, PyAny>,
+    dictionary: &Bound<'_, PyAny>,
+    sparsity: usize,
+    patch: usize,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let (data, shape) = window_of(py, window)?;
+    let (d, atoms, _) = matrix(py, "dictionary", dictionary)?;
+    let f = py.detach(|| guarded(|| sthmp::hmp(&data, shape, &d, atoms, patch, sparsity)))?;
+    Ok(f.into_pyarray(py))
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(st_hmp_features, m)?)?;
+    m.add_function(wrap_pyfunction!(hmp_features, m)?)?;
     m.add_function(wrap_pyfunction!(sparse_encode, m)?)?;
     m.add_function(wrap_pyfunction!(ksvd, m)?)?;
     Ok(())
