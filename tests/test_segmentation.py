@@ -111,6 +111,7 @@ def test_score_events_counts_hits_and_false_positives():
     score = score_events([98, 150, 205, 400], events, window=10)
     assert [e.detected for e in score.events] == [True, True, False]
     assert score.false_positives == 1  # 150 lies between events; 400 is after the last window
+    assert [e.false_positives for e in score.events] == [1, 0, 0]
     assert score.success_rate == pytest.approx(2 / 3)
     assert score.false_positive_rate == pytest.approx(0.5)
 

@@ -83,7 +83,8 @@ def run(args: argparse.Namespace) -> int:
                     "frame": e.frame,
                     "detected": e.detected,
                     "success_rate": float(e.detected),
-                    "false_positive_rate": joint_score.false_positive_rate,
+                    # False positives in the gap after this event (one demonstration: a count).
+                    "false_positive_rate": float(e.false_positives),
                 }
                 for e in joint_score.events
             ],

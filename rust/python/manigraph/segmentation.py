@@ -286,6 +286,9 @@ class EventScore:
     name: str
     frame: int
     detected: bool
+    #: Unmatched changepoints after this event and before the next one's window (001 §4.1's
+    #: false positives, attributed to the event that precedes them).
+    false_positives: int = 0
 
 
 @dataclass(frozen=True)
@@ -313,15 +316,17 @@ def score_events(
     cps = sorted(int(c) for c in changepoints)
     evs = sorted(((n, int(f)) for n, f in events), key=lambda e: e[1])
     used: set[int] = set()
-    scores = []
-    for name, frame in evs:
+    hits = []
+    for _, frame in evs:
         hit = [c for c in cps if abs(c - frame) <= window and c not in used]
         if hit:
             used.add(min(hit, key=lambda c: abs(c - frame)))
-        scores.append(EventScore(name, frame, bool(hit)))
-    if evs:
-        lo, hi = evs[0][1] - window, evs[-1][1] + window
-        fps = sum(1 for c in cps if c not in used and lo <= c <= hi)
-    else:
-        fps = len(cps)
+        hits.append(bool(hit))
+    free = [c for c in cps if c not in used]
+    scores = []
+    for i, ((name, frame), hit) in enumerate(zip(evs, hits, strict=True)):
+        end = evs[i + 1][1] - window if i + 1 < len(evs) else frame + window
+        after = sum(1 for c in free if frame - window <= c <= end)
+        scores.append(EventScore(name, frame, hit, after))
+    fps = sum(e.false_positives for e in scores) if evs else len(cps)
     return SegmentationScore(scores, fps)
