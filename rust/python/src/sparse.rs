@@ -85,6 +85,24 @@ fn window_of(py: Python<'_>, window: &Bound<'_, PyAny>) -> PyResult<(Vec<f64>, A
     ))
 }
 
+type Pooling =
+    fn(&[f64], ArrayShape, &[f64], usize, usize, usize) -> manigraph_core::Result<Vec<f64>>;
+
+/// Reads the window and dictionary, then runs one of the core's pooled feature extractors.
+fn pooled_features<'py>(
+    py: Python<'py>,
+    window: &Bound<'_, PyAny>,
+    dictionary: &Bound<'_, PyAny>,
+    sparsity: usize,
+    patch: usize,
+    features: Pooling,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let (data, shape) = window_of(py, window)?;
+    let (d, atoms, _) = matrix(py, "dictionary", dictionary)?;
+    let f = py.detach(|| guarded(|| features(&data, shape, &d, atoms, patch, sparsity)))?;
+    Ok(f.into_pyarray(py))
+}
+
 /// ST-HMP features (14 spatial x 15 temporal cells x atoms x 2 signs) of a (frames, height,
 /// width) window of one tactile array, coding every `patch x patch` neighbourhood over a
 /// dictionary (atoms, patch * patch) with `sparsity` nonzeros.
@@ -97,10 +115,7 @@ fn st_hmp_features<'py>(
     sparsity: usize,
     patch: usize,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    let (data, shape) = window_of(py, window)?;
-    let (d, atoms, _) = matrix(py, "dictionary", dictionary)?;
-    let f = py.detach(|| guarded(|| sthmp::st_hmp(&data, shape, &d, atoms, patch, sparsity)))?;
-    Ok(f.into_pyarray(py))
+    pooled_features(py, window, dictionary, sparsity, patch, sthmp::st_hmp)
 }
 
 /// HMP features (the baseline): per-frame spatial pyramid pooling, frames concatenated.
@@ -113,10 +128,7 @@ fn hmp_features<'py>(
     sparsity: usize,
     patch: usize,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    let (data, shape) = window_of(py, window)?;
-    let (d, atoms, _) = matrix(py, "dictionary", dictionary)?;
-    let f = py.detach(|| guarded(|| sthmp::hmp(&data, shape, &d, atoms, patch, sparsity)))?;
-    Ok(f.into_pyarray(py))
+    pooled_features(py, window, dictionary, sparsity, patch, sthmp::hmp)
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
