@@ -1,0 +1,90 @@
+"""Skill replay with goal detection and retry, and the exploratory movements after each skill.
+
+METHODS §4: a skill is a force-position controller with a goal detector; its targets are relative
+to where the skill starts (an early finish offsets the following skills); when the goal is not
+detected the desired force is raised by 1 N and the skill repeated. After each skill the robot
+explores: +-5 mm along the three axes of the end-effector frame (for unscrewing, also +-5 degrees
+about the palm normal), and the signals of those movements are what mode discovery clusters.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from manigraph.envs.control import Motion, rotation
+from manigraph.envs.episodes import Episode
+from manigraph.envs.simulation import Frame
+
+EXPLORATION_STEP = 0.005  # m
+EXPLORATION_TURN = np.deg2rad(5.0)
+
+
+@dataclass
+class Skill:
+    """A learned primitive: a target relative to its start pose, finger targets, a contact force."""
+
+    name: str
+    offset: np.ndarray  # (6,) tcp pose change from the skill's start
+    fingers: np.ndarray  # (3,) closing targets
+    force: np.ndarray  # (3,) desired contact force, N
+    duration: float
+
+    @classmethod
+    def from_motion(cls, motion: Motion, start: np.ndarray) -> Skill:
+        return cls(motion.name, motion.target - start, motion.grip, motion.force, motion.duration)
+
+
+@dataclass
+class SkillOutcome:
+    name: str
+    start_frame: int
+    end_frame: int
+    goal_reached: bool
+    attempts: int
+
+
+def execute(
+    episode: Episode,
+    skill: Skill,
+    goal: Callable[[Frame], bool] | None = None,
+    max_retries: int = 0,
+) -> SkillOutcome:
+    """Runs ``skill`` from where the hand is; retries with +1 N while ``goal`` has not fired."""
+    start_frame = episode.frames
+    start = episode.controller.pose.copy()
+    force = np.asarray(skill.force, dtype=float)
+    push = force / np.linalg.norm(force) if np.linalg.norm(force) > 0 else np.array([0, 0, -1.0])
+    attempts, reached = 0, False
+    while True:
+        attempts += 1
+        motion = Motion(skill.name, start + skill.offset, skill.duration, skill.fingers, force)
+        reached = episode.run(motion, goal)
+        if reached or goal is None or attempts > max_retries:
+            break
+        force = force + push  # the papers' retry: the same skill with 1 N more
+    return SkillOutcome(skill.name, start_frame, episode.frames, bool(reached), attempts)
+
+
+def explore(episode: Episode, rotations: bool = False, duration: float = 0.25) -> tuple[int, int]:
+    """The exploratory movements at the end of a skill; returns their frame range.
+
+    Each movement goes out by 5 mm along one end-effector axis (+ and -) and back, keeping the
+    skill's grip and contact force, so the tactile signals show how the contact state responds.
+    """
+    ctl = episode.controller
+    home = ctl.pose.copy()
+    grip, first = ctl.fingers.copy(), episode.frames
+    force = (ctl.command[:3] - ctl.pose[:3]) * 2000.0  # the overtravel the skill left
+    frame = rotation(*home[3:])
+    moves = [frame[:, a] * s * EXPLORATION_STEP for a in range(3) for s in (1.0, -1.0)]
+    deltas = [np.concatenate([m, np.zeros(3)]) for m in moves]
+    if rotations:
+        for s in (1.0, -1.0):
+            deltas.append(np.array([0, 0, 0, 0, 0, s * EXPLORATION_TURN]))
+    for k, delta in enumerate(deltas):
+        episode.run(Motion(f"explore_{k}", home + delta, duration, grip, force))
+        episode.run(Motion(f"explore_{k}_back", home, duration, grip, force))
+    return first, episode.frames

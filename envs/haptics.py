@@ -1,0 +1,163 @@
+"""Simulated haptic sensors: wrist F/T, BioTac-like electrodes and vibration, from MuJoCo physics.
+
+Every 100 Hz frame is built from the frame's 22 physics sub-steps (dt = 1/2200 s), read from
+MuJoCo's sensor history buffers in one gather:
+
+- **Wrist F/T** (6): the sub-step mean of the wrist force and torque, tared at the start (a real
+  sensor is zeroed with the hand empty). Averaging matters: a sliding contact in MuJoCo opens for
+  one step in every few (SIMULATION-NOTES), so single samples swing by +-1.5 N.
+- **Electrodes** (19 per finger, plus V1, V2): a BioTac electrode's impedance rises when the skin
+  over it is pressed toward the core (the conductive fluid thins there). The model: each
+  electrode's touch region measures the normal contact force over its area; a fixed Gaussian
+  spread over the pad (the fluid and skin carry pressure to neighbours, width
+  :data:`SPREAD_RAD`) and a saturating gain turn region forces into impedance changes; shear,
+  measured as the pad's tangential deflection on its springs (the skin stretching), raises the
+  electrodes it pushes toward and lowers the others. Output in BioTac-like raw counts around a
+  per-electrode baseline (2000-3000 of 4095).
+- **Vibration** (22 per frame per finger, 2200 Hz): the fingertip accelerometer's component along
+  a fixed oblique direction (a hydrophone hears all directions), high-passed at
+  :data:`PAC_HIGHPASS_HZ` with a first-order filter kept across frames (the BioTac's PAC channel
+  is AC coupled), in m/s^2.
+
+Noise models (Gaussian, seeded; sd in output units, all configurable, all >= 0): F/T 0.02 N and
+0.0005 N m, electrodes 3 counts, vibration 0.01 m/s^2, pose 0.1 mm and 0.001 rad. The clean values
+stay available to tests through ``noise=0``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from manigraph.envs.hand import (
+    ELECTRODE_GRID,
+    ELECTRODES,
+    FINGERS,
+    V1_SOURCES,
+    V2_SOURCES,
+    electrode_directions,
+)
+
+SUBSTEPS = 22
+FRAME_HZ = 100
+PAC_HIGHPASS_HZ = 10.0
+SPREAD_RAD = 0.45  # angular width of the pressure spread over the pad
+ELECTRODE_GAIN = 260.0  # counts per N of spread pressure at low force
+ELECTRODE_SATURATION = 1200.0  # counts: electrodes saturate as the fluid layer closes
+SHEAR_GAIN = 2.0e5  # counts per m of pad deflection per unit alignment
+PAC_DIRECTION = np.array([0.8, 0.36, 0.48])  # unit vector in the pad frame
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """Gaussian sensor noise, standard deviations in output units."""
+
+    force: float = 0.02
+    torque: float = 0.0005
+    electrodes: float = 3.0
+    vibration: float = 0.01
+    position: float = 1e-4
+    angle: float = 1e-3
+
+    def __post_init__(self) -> None:
+        for name, value in self.__dict__.items():
+            if not np.isfinite(value) or value < 0:
+                raise ValueError(f"noise.{name} must be a finite value >= 0, got {value!r}")
+
+    @classmethod
+    def none(cls) -> NoiseModel:
+        return cls(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def electrode_spread_matrix() -> np.ndarray:
+    """(19, 19): how the force on each touch region reaches each electrode (rows: electrodes)."""
+    dirs = electrode_directions()
+    d = np.stack([dirs[e] for e in ELECTRODES])
+    angle = np.arccos(np.clip(d @ d.T, -1.0, 1.0))
+    return np.exp(-0.5 * (angle / SPREAD_RAD) ** 2)
+
+
+def electrode_baselines(seed: int = 7) -> np.ndarray:
+    """Per-electrode resting impedances (counts); fixed, as a sensor's calibration would be."""
+    return np.random.default_rng(seed).uniform(2000.0, 3000.0, size=(len(FINGERS), 19))
+
+
+class HapticModel:
+    """Turns sub-step sensor histories into frame values; holds the filter and tare state."""
+
+    def __init__(self, noise: NoiseModel, rng: np.random.Generator) -> None:
+        self.noise = noise
+        self.rng = rng
+        self.spread = electrode_spread_matrix()
+        dirs = electrode_directions()
+        # Shear pushes the skin toward electrodes whose tangential direction matches it.
+        self.shear_dirs = np.stack([dirs[e][:2] for e in ELECTRODES])  # (19, 2)
+        self.baselines = electrode_baselines()
+        pac = PAC_DIRECTION / np.linalg.norm(PAC_DIRECTION)
+        self.pac = pac
+        rc = 1.0 / (2.0 * np.pi * PAC_HIGHPASS_HZ)
+        dt = 1.0 / (FRAME_HZ * SUBSTEPS)
+        self.alpha = a = rc / (rc + dt)
+        # The first-order high-pass y[k] = a (y[k-1] + x[k] - x[k-1]) over one frame, in closed
+        # form: y = a^(k+1) y[-1] + sum_j a^(k-j+1) (x[j] - x[j-1]), one matrix product.
+        k = np.arange(SUBSTEPS)
+        self.hp_matrix = np.tril(a ** (k[:, None] - k[None, :] + 1.0))
+        self.hp_decay = a ** (k + 1.0)
+        self.v1 = [ELECTRODES.index(e) for e in V1_SOURCES]
+        self.v2 = [ELECTRODES.index(e) for e in V2_SOURCES]
+        self.reset()
+
+    def reset(self) -> None:
+        self.tare = np.zeros(6)
+        self.hp_prev_in = None
+        self.hp_prev_out = np.zeros(len(FINGERS))
+
+    def set_tare(self, ft_mean: np.ndarray) -> None:
+        self.tare = ft_mean.copy()
+
+    def wrist(self, force: np.ndarray, torque: np.ndarray) -> np.ndarray:
+        """(22, 3) force and torque histories -> tared, noisy frame mean (6,)."""
+        ft = np.concatenate([force.mean(axis=0), torque.mean(axis=0)]) - self.tare
+        sd = np.array([self.noise.force] * 3 + [self.noise.torque] * 3)
+        return ft + sd * self.rng.standard_normal(6)
+
+    def electrodes(self, touch: np.ndarray, pad: np.ndarray) -> np.ndarray:
+        """(3, 19) region forces (frame means) and (3, 3) pad deflection -> (3, 19) counts."""
+        pressure = touch @ self.spread.T  # (3, 19)
+        sat = ELECTRODE_SATURATION * (
+            1.0 - np.exp(-ELECTRODE_GAIN * pressure / ELECTRODE_SATURATION)
+        )
+        load = touch.sum(axis=1, keepdims=True)  # shear only shows where the skin is loaded
+        shear = pad @ self.shear_dirs.T  # (3, 19): deflection along each electrode's direction
+        stretch = SHEAR_GAIN * shear * np.tanh(load)
+        counts = self.baselines + sat + stretch
+        return counts + self.noise.electrodes * self.rng.standard_normal(counts.shape)
+
+    def vibration(self, accel: np.ndarray) -> np.ndarray:
+        """(22, 3, 3) accelerations in the pad frames -> (3, 22) high-passed PAC samples."""
+        x = accel @ self.pac  # (22, 3)
+        prev_in = x[0] if self.hp_prev_in is None else self.hp_prev_in
+        dx = np.diff(x, axis=0, prepend=prev_in[None, :])
+        out = self.hp_matrix @ dx + self.hp_decay[:, None] * self.hp_prev_out[None, :]
+        self.hp_prev_in, self.hp_prev_out = x[-1], out[-1]
+        out = out.T
+        return out + self.noise.vibration * self.rng.standard_normal(out.shape)
+
+    def with_virtual(self, electrodes: np.ndarray) -> np.ndarray:
+        """(3, 19) -> (3, 21): E1..E19, V1, V2."""
+        v1 = electrodes[:, self.v1].mean(axis=1, keepdims=True)
+        v2 = electrodes[:, self.v2].mean(axis=1, keepdims=True)
+        return np.concatenate([electrodes, v1, v2], axis=1)
+
+
+def electrode_array(electrodes: np.ndarray) -> np.ndarray:
+    """(T, 3, 21) electrodes with V1, V2 -> (T, 3, 7, 3): the ST-HMP layout of each finger."""
+    names = list(ELECTRODES) + ["V1", "V2"]
+    idx = np.array([[names.index(n) for n in row] for row in ELECTRODE_GRID])
+    return electrodes[:, :, idx]
+
+
+def vibration_array(vibration: np.ndarray) -> np.ndarray:
+    """(T, 3, 22) vibration -> (T, 22, 3): the 22 x 3 array of the three fingers (METHODS §1)."""
+    return np.transpose(vibration, (0, 2, 1))

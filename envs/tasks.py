@@ -1,0 +1,390 @@
+"""The three tasks: their scenes, scripted demonstrators, ground-truth events and success.
+
+Each task turns a :class:`TaskConfig` and a :class:`Perturbation` into a scene, knows how a
+human teacher would demonstrate it (a list of :class:`~manigraph.envs.control.Motion`, with
+human-like variability in timing, path and object pose drawn from a seeded generator), and reads
+ground truth from the simulator: which contact states hold (events are their changes) and whether
+the task succeeded. Ground truth is for evaluation only; nothing that learns reads it.
+
+Perturbations are what the robot does not know: an object moved or turned, friction changed.
+They produce the papers' failures: missing the groove, jamming at the corner, the tip missing the
+screw head, twisting without insertion, the object slipping out of the grasp.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import numpy as np
+
+from manigraph.envs import scenes
+from manigraph.envs.control import Motion
+from manigraph.envs.hand import FINGER_KP
+from manigraph.envs.haptics import NoiseModel
+from manigraph.envs.scenes import Scene
+from manigraph.envs.simulation import Simulation
+
+TASKS = ("grasp", "unscrew", "peg")
+
+
+class TaskConfigError(ValueError):
+    """A task configuration that cannot be simulated (unknown task, impossible geometry...)."""
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """Changes to the world that the robot does not know about."""
+
+    object_offset: tuple[float, float] = (0.0, 0.0)  # m, in the table plane
+    object_yaw: float = 0.0  # rad (the screw's slot for unscrew)
+    friction_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not np.all(np.isfinite(self.object_offset)) or not np.isfinite(self.object_yaw):
+            raise TaskConfigError("perturbation offsets must be finite")
+        if not (0.05 <= self.friction_scale <= 5.0):
+            raise TaskConfigError(
+                f"perturbation.friction_scale must be in [0.05, 5], got {self.friction_scale}"
+            )
+
+
+#: The world as the robot was shown it.
+NOMINAL = Perturbation()
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """Which task, its geometry, sensor noise and the teacher's variability."""
+
+    task: str = "grasp"
+    groove: str = "straight"  # peg only: straight, square, curved
+    clearance: float = 0.001  # peg only: hole width minus peg diameter, m
+    noise: NoiseModel = field(default_factory=NoiseModel)
+    variability: float = 1.0  # scale of the demonstrator's timing, path and pose variation
+
+    def __post_init__(self) -> None:
+        if self.task not in TASKS:
+            raise TaskConfigError(f"unknown task {self.task!r}; known: {list(TASKS)}")
+        if self.groove not in scenes.GROOVES:
+            raise TaskConfigError(f"unknown groove {self.groove!r}; known: {list(scenes.GROOVES)}")
+        if not (0.0002 <= self.clearance <= 0.003):
+            raise TaskConfigError(
+                f"clearance {self.clearance * 1000:.2f} mm is impossible: the hole must be 0.2 "
+                "to 3 mm wider than the 8 mm peg (the papers used 0.5 to 1 mm)"
+            )
+        if not (np.isfinite(self.variability) and 0.0 <= self.variability <= 3.0):
+            raise TaskConfigError(f"variability must be in [0, 3], got {self.variability}")
+
+    @property
+    def name(self) -> str:
+        return f"peg-{self.groove}" if self.task == "peg" else self.task
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any], where: str = "task config") -> TaskConfig:
+        known = {f.name for f in fields(cls)}
+        bad = set(data) - known
+        if bad:
+            raise TaskConfigError(
+                f"{where}: unknown key(s) {sorted(bad)}; allowed: {sorted(known)}"
+            )
+        kwargs = dict(data)
+        if "noise" in kwargs:
+            noise = dict(kwargs["noise"])
+            nk = {f.name for f in fields(NoiseModel)}
+            if set(noise) - nk:
+                bad_noise = sorted(set(noise) - nk)
+                raise TaskConfigError(
+                    f"{where}: noise: unknown key(s) {bad_noise}; allowed: {sorted(nk)}"
+                )
+            try:
+                kwargs["noise"] = NoiseModel(**noise)
+            except ValueError as e:
+                raise TaskConfigError(f"{where}: {e}") from None
+        return cls(**kwargs)
+
+    def to_mapping(self) -> dict[str, Any]:
+        return {
+            "task": self.task,
+            "groove": self.groove,
+            "clearance": self.clearance,
+            "noise": dict(self.noise.__dict__),
+            "variability": self.variability,
+        }
+
+
+# -- helpers -----------------------------------------------------------------------------------
+def _pose(x: float, y: float, z: float, yaw: float = 0.0) -> np.ndarray:
+    return np.array([x, y, z, 0.0, 0.0, yaw])
+
+
+class Task:
+    """A task's scene, demonstrator and ground truth; subclasses fill them in."""
+
+    #: Ground-truth events in the order a nominal demonstration produces them.
+    events: tuple[str, ...] = ()
+
+    def __init__(self, config: TaskConfig) -> None:
+        self.config = config
+
+    def scene(self, perturbation: Perturbation = NOMINAL) -> Scene:
+        raise NotImplementedError
+
+    def demonstration(
+        self, sim: Simulation, scene: Scene, rng: np.random.Generator
+    ) -> list[Motion]:
+        raise NotImplementedError
+
+    def contact_state(self, sim: Simulation) -> dict[str, bool]:
+        """Ground-truth states whose rising edges are the task's events."""
+        raise NotImplementedError
+
+    def success(self, sim: Simulation, history: dict[str, bool]) -> bool:
+        raise NotImplementedError
+
+    # shared
+    def _jitter(self, rng: np.random.Generator, scale: float) -> float:
+        return float(rng.uniform(-scale, scale) * self.config.variability)
+
+    def _duration(self, rng: np.random.Generator, nominal: float) -> float:
+        return nominal * float(np.exp(rng.normal(0.0, 0.12 * self.config.variability)))
+
+    def prepare(self, sim: Simulation) -> None:
+        """Caches geom sets for the ground-truth checks."""
+
+    def track(self, sim: Simulation, history: dict[str, bool]) -> None:
+        """Per-frame ground-truth bookkeeping that success needs (e.g. 'was it lifted')."""
+
+    def physics_update(self, sim: Simulation) -> None:
+        """Per-frame changes of the world's own physics (e.g. thread stiction)."""
+
+
+class GraspTask(Task):
+    """Reach a cylinder, close one finger, pinch, lift ~15 cm, place it back, release."""
+
+    events = ("finger_contact", "grasp", "lift_off", "touch_down", "release")
+    LIFT = 0.15
+
+    def scene(self, perturbation: Perturbation = NOMINAL) -> Scene:
+        return scenes.grasp_scene(
+            object_xy=perturbation.object_offset, friction=0.8 * perturbation.friction_scale
+        )
+
+    def prepare(self, sim: Simulation) -> None:
+        self.cyl = sim.geoms_of("object")
+        self.table = {sim.model.geom("table").id}
+        self.pads = [{sim.model.geom(f"{f}_tip").id} for f in ("thumb", "finger1", "finger2")]
+        self.start_xy = sim.data.body("object").xpos[:2].copy()
+
+    def demonstration(self, sim, scene, rng):
+        # The teacher sees where the cylinder is.
+        cx, cy = sim.data.body("object").xpos[:2]
+        z = scenes.CYLINDER_HALF_HEIGHT * 0.9 + self._jitter(rng, 0.004)
+        grasp = _pose(cx + self._jitter(rng, 0.002), cy, z)
+        touch = scenes.cylinder_touch()
+        fopen = scene.grip
+        thumb = np.array([touch[0] + 0.0006, fopen[1], fopen[2]])
+        pinch = touch + np.array([6.0, 3.0, 3.0]) / FINGER_KP
+        lift = grasp + _pose(0, 0, self.LIFT + self._jitter(rng, 0.01))
+        place = grasp + _pose(0, 0, -0.001)  # a touch below where it was: set it down firmly
+        d = self._duration
+        via = np.array([0.0, self._jitter(rng, 0.01), 0.03 + self._jitter(rng, 0.01), 0, 0, 0])
+        return [
+            Motion("reach", grasp, d(rng, 2.0), fopen, via=via, hold=d(rng, 0.3)),
+            Motion("close_finger", grasp, d(rng, 0.5), thumb, hold=d(rng, 0.3)),
+            Motion("pinch", grasp, d(rng, 0.5), pinch, hold=d(rng, 0.4)),
+            Motion("lift", lift, d(rng, 2.0), pinch, hold=d(rng, 0.5)),
+            Motion(
+                "place", place, d(rng, 2.0), pinch, force=np.array([0, 0, -2.0]), hold=d(rng, 0.4)
+            ),
+            Motion("release", place, d(rng, 0.4), fopen, hold=d(rng, 0.3)),
+            Motion("retreat", place + _pose(0, 0, 0.08), d(rng, 1.0), fopen),
+        ]
+
+    def contact_state(self, sim):
+        pads = [sim.in_contact(p, self.cyl) for p in self.pads]
+        on_table = sim.in_contact(self.cyl, self.table)
+        return {
+            "finger_contact": pads[0],
+            "grasp": all(pads),
+            "lift_off": not on_table,
+            "touch_down": on_table,
+            "release": not any(pads),
+        }
+
+    def success(self, sim, history):
+        pos = sim.data.body("object").xpos
+        upright = abs(sim.body_pose("object")[3]) < 0.2 and abs(sim.body_pose("object")[4]) < 0.2
+        back = np.linalg.norm(pos[:2] - self.start_xy) < 0.02 and pos[2] < 0.06
+        return bool(history.get("lifted", False) and upright and back)
+
+    def track(self, sim, history):
+        if sim.data.body("object").xpos[2] > scenes.CYLINDER_HALF_HEIGHT + 0.8 * self.LIFT * 0.9:
+            history["lifted"] = True
+
+
+class UnscrewTask(Task):
+    """Bring a held screwdriver to a screw, insert the blade into the slot, twist until it turns."""
+
+    events = ("tip_contact", "insertion", "loosen")
+
+    def scene(self, perturbation: Perturbation = NOMINAL) -> Scene:
+        return scenes.unscrew_scene(
+            screw_xy=perturbation.object_offset,
+            slot_yaw=perturbation.object_yaw,
+            friction=0.35 * perturbation.friction_scale,
+        )
+
+    def prepare(self, sim):
+        self.blade = {sim.model.geom("driver_blade").id}
+        self.head = {sim.model.geom(g).id for g in ("head_a", "head_b", "head_floor")}
+        self.turn = sim.model.joint("screw_turn").qposadr[0]
+        self.tip = sim.model.site("driver_tip").id
+        self.loose = False
+
+    def demonstration(self, sim, scene, rng):
+        # The teacher sees the screw and its slot, and aims with a small error.
+        tipoff = sim.data.site_xpos[sim.model.site("driver_tip").id][2]
+        tcp_z = sim.data.site_xpos[sim.model.site("tcp").id][2]
+        off = tcp_z - tipoff
+        zh = scenes.BLOCK_TOP + scenes.HEAD_HEIGHT
+        sx, sy = sim.data.body("screw").xpos[:2]
+        slot = float(scenes.quat_yaw(sim.data.body("screw").xquat))
+        x, y = sx + self._jitter(rng, 0.0001), sy + self._jitter(rng, 0.0001)
+        yaw0 = slot + self._jitter(rng, 0.01)
+        # The blade lands across the slot, is turned into line with it and drops in (the search a
+        # person makes with a screwdriver), then twists.
+        across = yaw0 - 0.35 - self._jitter(rng, 0.1)
+        above = _pose(x, y, zh + 0.004 + off, across)
+        press = _pose(x, y, zh - 0.002 + off, across)
+        align = _pose(x, y, zh - 0.002 + off, yaw0)
+        twist = align + _pose(0, 0, 0, 1.2 + self._jitter(rng, 0.15))
+        d, g = self._duration, scene.grip
+        down = np.array([0, 0, -2.0])
+        return [
+            Motion("approach", above, d(rng, 1.2), g, via=np.array([0, 0, 0.01, 0, 0, 0])),
+            Motion("touch", press, d(rng, 1.0), g, force=0.5 * down, hold=d(rng, 0.3)),
+            # Lifted a little to turn freely: dragging the blade over the head tilts the tool.
+            Motion("turn", align + _pose(0, 0, 0.0015), d(rng, 0.8), g),
+            Motion("insert", align, d(rng, 0.6), g, force=down, hold=d(rng, 0.3)),
+            Motion("twist", twist, d(rng, 3.0), g, force=down, hold=d(rng, 0.3)),
+        ]
+
+    def contact_state(self, sim):
+        zh = scenes.BLOCK_TOP + scenes.HEAD_HEIGHT
+        tip_z = sim.data.site_xpos[self.tip][2]
+        touching = sim.in_contact(self.blade, self.head)
+        tip_xy = sim.data.site_xpos[self.tip][:2] - sim.data.body("screw").xpos[:2]
+        over_slot = np.linalg.norm(tip_xy) < 0.001
+        turned = abs(sim.data.qpos[self.turn]) > 0.02
+        return {
+            "tip_contact": touching,
+            "insertion": over_slot and tip_z < zh - 0.0006,
+            "loosen": turned,
+        }
+
+    def success(self, sim, history):
+        return bool(abs(sim.data.qpos[self.turn]) > 0.5)
+
+    def physics_update(self, sim: Simulation) -> None:
+        """Stiction of the thread: once the screw has broken loose it turns with less friction."""
+        if not self.loose and abs(sim.data.qpos[self.turn]) > 0.02:
+            sim.model.dof_frictionloss[sim.model.joint("screw_turn").dofadr[0]] = (
+                scenes.SCREW_RUNNING
+            )
+            self.loose = True
+
+
+class PegTask(Task):
+    """Slide a held peg over the board into a groove, follow it to the hole and insert it."""
+
+    def __init__(self, config: TaskConfig) -> None:
+        super().__init__(config)
+        turn = () if config.groove == "straight" else ("corner",)
+        self.events = ("surface_contact", "groove_entry", *turn, "hole_top", "hole_bottom")
+
+    def scene(self, perturbation: Perturbation = NOMINAL) -> Scene:
+        return scenes.peg_scene(
+            self.config.groove,
+            self.config.clearance,
+            board_xy=perturbation.object_offset,
+            friction=0.3 * perturbation.friction_scale,
+        )
+
+    def prepare(self, sim):
+        self.peg = {sim.model.geom("peg_shaft").id}
+        self.board = sim.geoms_of("board")
+        self.tip = sim.model.site("peg_tip").id
+        self.board_xy = sim.data.body("board").xpos[:2].copy()
+        corner = scenes.corner_point(self.config.groove)
+        self.corner = None if corner is None else corner + self.board_xy
+
+    def demonstration(self, sim, scene, rng):
+        # The teacher follows the groove they see (the board where the robot was shown it).
+        path = scenes.groove_path(self.config.groove) + self.board_xy
+        tip = sim.data.site_xpos[self.tip]
+        off = sim.data.site_xpos[sim.model.site("tcp").id][2] - tip[2]
+        top = scenes.BOARD_TOP
+        d, g = self._duration, scene.grip
+        push = np.array([0.0, 0.0, -3.0 - self._jitter(rng, 0.5)])
+
+        def at(xy, z):
+            return _pose(
+                xy[0] + self._jitter(rng, 0.0004), xy[1] + self._jitter(rng, 0.0004), z + off
+            )
+
+        entry = path[0] - np.array([0.012, 0.0])
+        motions = [
+            Motion("approach", at(entry, top + 0.004), d(rng, 1.0), g),
+            Motion("touch", at(entry, top - 0.002), d(rng, 0.8), g, force=push, hold=d(rng, 0.3)),
+        ]
+        # Slide along the path; a curved groove is followed through its points.
+        pts = path[1:] if self.config.groove != "curved" else path[1::3]
+        if self.config.groove == "curved" and not np.allclose(pts[-1], path[-1]):
+            pts = np.concatenate([pts, path[-1:]])
+        lengths = np.linalg.norm(np.diff(np.concatenate([path[:1], pts]), axis=0), axis=1)
+        speed = 0.04 * float(np.exp(rng.normal(0, 0.1 * self.config.variability)))
+        for p, ell in zip(pts, lengths, strict=True):
+            hold = d(rng, 0.3) if self.config.groove == "square" and p is pts[0] else 0.0
+            motions.append(
+                Motion(
+                    "slide", at(p, top - 0.004), max(0.25, ell / speed), g, force=push, hold=hold
+                )
+            )
+        bottom = top - scenes.GROOVE_DEPTH - scenes.HOLE_DEPTH
+        motions.append(
+            Motion(
+                "insert", at(path[-1], bottom - 0.002), d(rng, 1.5), g, force=push, hold=d(rng, 0.4)
+            )
+        )
+        return motions
+
+    def contact_state(self, sim):
+        tip = sim.data.site_xpos[self.tip]
+        touching = sim.in_contact(self.peg, self.board)
+        floor = scenes.BOARD_TOP - scenes.GROOVE_DEPTH
+        bottom = floor - scenes.HOLE_DEPTH
+        # The tip site is the capsule's lowest point; "in the groove" means below the top surface.
+        out = {
+            "surface_contact": touching,
+            # Only the groove lets the tip below the top surface (contacts flicker while sliding,
+            # so they make poor edges).
+            "groove_entry": tip[2] < scenes.BOARD_TOP - scenes.GROOVE_DEPTH / 2,
+            "hole_top": tip[2] < floor - 0.001,
+            "hole_bottom": tip[2] < bottom + 0.0005,
+        }
+        if self.corner is not None:
+            reach = 0.0015  # the tip's centre gets within ~1 mm of the corner, no closer
+            out["corner"] = bool(
+                np.linalg.norm(tip[:2] - self.corner) < reach and tip[2] < floor + 0.001
+            )
+        return out
+
+    def success(self, sim, history):
+        bottom = scenes.BOARD_TOP - scenes.GROOVE_DEPTH - scenes.HOLE_DEPTH
+        return bool(sim.data.site_xpos[self.tip][2] < bottom + 0.001)
+
+
+def make_task(config: TaskConfig) -> Task:
+    return {"grasp": GraspTask, "unscrew": UnscrewTask, "peg": PegTask}[config.task](config)

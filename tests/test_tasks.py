@@ -1,0 +1,235 @@
+"""The MuJoCo task suite: physics events, sensors, failures, determinism, datasets, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from manigraph.envs import dataset
+from manigraph.envs.episodes import Episode, demonstrate, extract_events
+from manigraph.envs.exploration import Skill, execute, explore
+from manigraph.envs.haptics import NoiseModel, electrode_array, vibration_array
+from manigraph.envs.scenes import BOARD_TOP, GROOVE_DEPTH, rect_minus
+from manigraph.envs.tasks import Perturbation, TaskConfig, TaskConfigError
+
+NOMINAL = {
+    "grasp": ("finger_contact", "grasp", "lift_off", "touch_down", "release"),
+    "unscrew": ("tip_contact", "insertion", "loosen"),
+    "peg-straight": ("surface_contact", "groove_entry", "hole_top", "hole_bottom"),
+    "peg-square": ("surface_contact", "groove_entry", "corner", "hole_top", "hole_bottom"),
+    "peg-curved": ("surface_contact", "groove_entry", "corner", "hole_top", "hole_bottom"),
+}
+
+
+def config_for(name: str) -> TaskConfig:
+    if name.startswith("peg-"):
+        return TaskConfig("peg", groove=name.split("-")[1])
+    return TaskConfig(name)
+
+
+@pytest.fixture(scope="module")
+def nominal():
+    return {name: demonstrate(config_for(name), seed=1) for name in NOMINAL}
+
+
+@pytest.mark.parametrize("name", list(NOMINAL))
+def test_nominal_demonstration_has_every_event_in_order_and_succeeds(nominal, name):
+    rec = nominal[name]
+    assert rec.success
+    assert [e for e, _ in rec.events] == list(NOMINAL[name])
+    frames = [f for _, f in rec.events]
+    assert frames == sorted(frames) and len(set(frames)) == len(frames)
+
+
+def test_signal_shapes_and_rates(nominal):
+    rec = nominal["grasp"]
+    t = rec.num_frames
+    assert rec.pose.shape == (t, 6) and rec.ft.shape == (t, 6)
+    assert rec.electrodes.shape == (t, 3, 21) and rec.vibration.shape == (t, 3, 22)
+    assert rec.actions.shape == (t, 9) and rec.object_pose.shape == (t, 6)
+    assert electrode_array(rec.electrodes).shape == (t, 3, 7, 3)
+    assert vibration_array(rec.vibration).shape == (t, 22, 3)
+    sig = rec.signals()
+    assert {k: v.shape[1] for k, v in sig.items()} == {
+        "pose": 6,
+        "ft": 6,
+        "electrodes": 57,
+        "vibration": 66,
+    }
+    # 100 Hz frames: the commanded lift of ~15 cm over ~2 s shows up at the right pace.
+    lift = dict(rec.motions)["lift"]
+    assert 0.10 < rec.pose[lift + 250, 2] - rec.pose[lift, 2] < 0.2
+
+
+def _window_change(x: np.ndarray, frame: int, width: int = 15) -> float:
+    # The ground-truth edge may trail the physical event by a few frames (debouncing).
+    before = x[frame - width - 10 : frame - 10].mean(axis=0)
+    after = x[frame + 3 : frame + 3 + width].mean(axis=0)
+    return float(np.abs(after - before).max())
+
+
+@pytest.mark.parametrize("name", list(NOMINAL))
+def test_events_are_visible_in_the_electrodes_or_wrist(nominal, name):
+    """Each event moves some haptic channel well past its noise (measured before the event)."""
+    rec = nominal[name]
+    elec = rec.electrodes[:, :, :19].reshape(rec.num_frames, -1)
+    for event, frame in rec.events:
+        # Frame-to-frame noise before the event (differences ignore slow ramps of a motion).
+        noise_e = np.diff(elec[frame - 50 : frame - 20], axis=0).std(axis=0).max() + 1.0
+        noise_f = np.diff(rec.ft[frame - 50 : frame - 20], axis=0).std(axis=0).max() + 0.01
+        vib = np.abs(rec.vibration[frame - 10 : frame + 6]).max()
+        quiet = np.abs(rec.vibration[frame - 50 : frame - 20]).max() + 0.05
+        visible = (
+            _window_change(elec, frame) > 5 * noise_e
+            or _window_change(rec.ft, frame) > 5 * noise_f
+            or vib > 5 * quiet
+        )
+        assert visible, f"{name}: {event} at frame {frame} is not visible in the haptic signals"
+
+
+def test_grasp_contact_events_show_in_the_electrodes(nominal):
+    rec = nominal["grasp"]
+    ev = dict(rec.events)
+    thumb = rec.electrodes[:, 0, :19].mean(axis=1)
+    fingers = rec.electrodes[:, 1:, :19].mean(axis=(1, 2))
+    assert thumb[ev["finger_contact"] + 10] - thumb[ev["finger_contact"] - 10] > 30
+    assert fingers[ev["grasp"] + 10] - fingers[ev["grasp"] - 10] > 30
+    assert thumb[ev["release"] + 20] - thumb[ev["release"] - 10] < -30
+
+
+def test_peg_enters_the_hole_and_never_the_surface(nominal):
+    rec = nominal["peg-straight"]
+    ev = dict(rec.events)
+    tip_drop = rec.object_pose[:, 2]
+    # Before the groove the peg rests on the surface, at most 0.1 mm into it.
+    on_surface = tip_drop[ev["surface_contact"] + 5 : ev["groove_entry"] - 5]
+    handle_to_tip = 0.008 + 0.035
+    assert on_surface.min() - handle_to_tip > BOARD_TOP - 1e-4
+    # and at the end it sits ~15 mm below the groove floor, in the hole.
+    assert tip_drop[-1] - handle_to_tip < BOARD_TOP - GROOVE_DEPTH - 0.014
+
+
+@pytest.mark.parametrize(
+    ("name", "perturbation", "missing"),
+    [
+        ("grasp", Perturbation(friction_scale=0.12), "lift_off"),  # slips out of the grasp
+        ("peg-straight", Perturbation(object_offset=(0.0, 0.009)), "groove_entry"),  # misses it
+        ("peg-square", Perturbation((0.004, 0.0), friction_scale=3.0), "corner"),  # jams
+        ("unscrew", Perturbation(object_offset=(0.008, 0.0)), "insertion"),  # misses the head
+        ("unscrew", Perturbation(object_yaw=np.pi / 2), "insertion"),  # twists without insertion
+    ],
+)
+def test_perturbations_unknown_to_the_replay_produce_the_papers_failures(
+    name, perturbation, missing
+):
+    cfg = config_for(name)
+    nominal = Episode(cfg, seed=0)
+    motions = nominal.task.demonstration(nominal.sim, nominal.scene, np.random.default_rng(0))
+    nominal.close()
+    ep = Episode(cfg, perturbation, seed=0)
+    for m in motions:
+        ep.run(m)
+    rec = ep.recording()
+    assert not rec.success
+    assert missing not in dict(rec.events)
+
+
+def test_same_seed_same_signals_other_seed_other_signals():
+    cfg = TaskConfig("peg", groove="straight")
+
+    def short(seed):
+        ep = Episode(cfg, seed=seed)
+        for m in ep.task.demonstration(ep.sim, ep.scene, np.random.default_rng(seed))[:2]:
+            ep.run(m)
+        return ep.recording()
+
+    a, b, c = short(3), short(3), short(4)
+    for key in ("pose", "ft", "electrodes", "vibration"):
+        np.testing.assert_array_equal(getattr(a, key), getattr(b, key))
+    assert not np.array_equal(a.ft, c.ft)
+
+
+def test_skill_retry_raises_the_force_until_the_goal_fires():
+    ep = Episode(TaskConfig("peg", groove="straight"), seed=0)
+    motions = ep.task.demonstration(ep.sim, ep.scene, np.random.default_rng(0))
+    ep.run(motions[0])
+    skill = Skill.from_motion(motions[1], ep.controller.pose)
+    skill.offset[2] += 0.0021  # aim 0.1 mm above the surface: the push is the force alone
+    skill.force = np.array([0.0, 0.0, -0.5])
+    skill.duration = 0.3
+    # The goal: a press of more than 2 N on the wrist, which needs more than the skill's 0.5 N.
+    outcome = execute(ep, skill, goal=lambda f: f.ft[2] < -2.0, max_retries=4)
+    assert outcome.goal_reached and outcome.attempts >= 2
+
+
+def test_exploration_moves_5_mm_along_each_axis_and_returns():
+    ep = Episode(TaskConfig("grasp"), seed=0)
+    start = ep.controller.pose.copy()
+    first, last = explore(ep)
+    rec = ep.recording()
+    moved = rec.pose[first:last, :3] - start[:3]
+    assert last - first == 12 * 25
+    np.testing.assert_allclose(np.abs(moved).max(axis=0), 0.005, atol=0.0015)
+    np.testing.assert_allclose(rec.pose[last - 1, :3], start[:3], atol=0.001)
+
+
+def test_hdf5_round_trip_and_layout(tmp_path, nominal):
+    recs = [nominal["grasp"], nominal["unscrew"]]
+    path = tmp_path / "demos.h5"
+    dataset.save(path, recs)
+    with h5py.File(path) as f:
+        assert f.attrs["manigraph_format"] == "demonstrations"
+        assert f["data/demo_0/obs/electrodes"].shape == recs[0].electrodes.shape
+        assert json.loads(f["data/demo_1/"].attrs["events"])[0][0] == "tip_contact"
+    back = dataset.load(path)
+    for r, b in zip(recs, back, strict=True):
+        assert b.events == r.events and b.success == r.success and b.task == r.task
+        for key in ("pose", "ft", "electrodes", "vibration", "fingers", "actions"):
+            np.testing.assert_array_equal(getattr(b, key), getattr(r, key))
+
+
+def test_bad_dataset_files_are_rejected_clearly(tmp_path):
+    with pytest.raises(dataset.DatasetError, match="no such"):
+        dataset.load(tmp_path / "missing.h5")
+    junk = tmp_path / "junk.h5"
+    junk.write_bytes(b"not hdf5")
+    with pytest.raises(dataset.DatasetError, match="not an HDF5"):
+        dataset.load(junk)
+    old = tmp_path / "old.h5"
+    with h5py.File(old, "w") as f:
+        f.attrs["manigraph_format"] = "demonstrations"
+        f.attrs["schema_version"] = 0
+    with pytest.raises(dataset.DatasetError, match="schema version 0"):
+        dataset.load(old)
+
+
+def test_bad_configs_are_rejected_with_clear_errors():
+    with pytest.raises(TaskConfigError, match="unknown task 'juggle'"):
+        TaskConfig("juggle")
+    with pytest.raises(TaskConfigError, match="clearance .* impossible"):
+        TaskConfig("peg", clearance=0.0)
+    with pytest.raises(TaskConfigError, match="unknown groove"):
+        TaskConfig("peg", groove="spiral")
+    with pytest.raises(TaskConfigError, match="noise.force must be a finite value >= 0"):
+        TaskConfig.from_mapping({"task": "grasp", "noise": {"force": -1.0}})
+    with pytest.raises(TaskConfigError, match="unknown key"):
+        TaskConfig.from_mapping({"task": "grasp", "speed": 2})
+    with pytest.raises(ValueError, match="noise"):
+        NoiseModel(electrodes=float("nan"))
+
+
+def test_event_extraction_debounces_single_frame_flicker():
+    states = [{"a": v} for v in [0, 0, 1, 0, 0, 1, 1, 1, 1, 0]]
+    assert extract_events(states, ("a",)) == [("a", 5)]
+
+
+def test_board_boxes_tile_the_board_exactly():
+    outer = (-1.0, 1.0, -1.0, 1.0)
+    holes = [(-0.2, 0.2, -0.2, 0.2), (0.1, 0.6, -0.5, -0.1)]
+    rects = rect_minus(outer, holes)
+    area = sum((x1 - x0) * (y1 - y0) for x0, x1, y0, y1 in rects)
+    union_holes = 0.4 * 0.4 + 0.5 * 0.4 - 0.1 * 0.1  # they overlap on [0.1,0.2] x [-0.2,-0.1]
+    assert area == pytest.approx(4.0 - union_holes)
