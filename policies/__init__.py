@@ -1,0 +1,4 @@
+"""Scripted baselines, stable-baselines3 training and evaluation (``manigraph.policies``).
+
+Installed as ``manigraph.policies``, never as a top-level ``policies``.
+"""
