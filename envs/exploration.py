@@ -16,6 +16,7 @@ import numpy as np
 
 from manigraph.envs.control import Motion, rotation
 from manigraph.envs.episodes import Episode
+from manigraph.envs.hand import BASE_KP_LINEAR
 from manigraph.envs.simulation import Frame
 
 EXPLORATION_STEP = 0.005  # m
@@ -77,7 +78,7 @@ def explore(episode: Episode, rotations: bool = False, duration: float = 0.25) -
     ctl = episode.controller
     home = ctl.pose.copy()
     grip, first = ctl.fingers.copy(), episode.frames
-    force = (ctl.command[:3] - ctl.pose[:3]) * 2000.0  # the overtravel the skill left
+    force = (ctl.command[:3] - ctl.pose[:3]) * BASE_KP_LINEAR  # the overtravel the skill left
     frame = rotation(*home[3:])
     moves = [frame[:, a] * s * EXPLORATION_STEP for a in range(3) for s in (1.0, -1.0)]
     deltas = [np.concatenate([m, np.zeros(3)]) for m in moves]

@@ -35,6 +35,7 @@ BASE_KP_LINEAR = 2000.0
 BASE_KP_ANGULAR = 40.0
 
 FINGER_SPREAD = 0.022  # x offset of the two fingers on the +y side
+FINGER_BASE_Y = 0.045  # |y| of each finger's slide at zero closing
 FINGER_LENGTH = 0.07  # palm to fingertip centre
 PAD_RADIUS = 0.009  # BioTac-sized fingertip
 FINGER_TRAVEL = (-0.03, 0.08)  # closing slide range from the open position
@@ -80,7 +81,7 @@ def electrode_directions() -> dict[str, np.ndarray]:
 
 def _finger_xml(name: str, x: float, side: float) -> str:
     """One finger: ``side`` = -1 for the thumb (on -y, closing toward +y), +1 for the others."""
-    y0 = side * 0.045
+    y0 = side * FINGER_BASE_Y
     # The pad frame: +z points toward the palm's centre line (the contact normal when closed),
     # +x down the finger toward its tip, +y = z cross x.
     xyaxes = "0 0 -1 -1 0 0" if side < 0 else "0 0 -1 1 0 0"

@@ -15,9 +15,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from manigraph.envs.hand import (
+    FINGER_BASE_Y,
     FINGER_KP,
     FINGER_LENGTH,
     FINGER_OPEN,
+    FINGER_SPREAD,
+    PAD_RADIUS,
     hand_actuators_xml,
     hand_sensors_xml,
     hand_xml,
@@ -25,9 +28,11 @@ from manigraph.envs.hand import (
 from manigraph.envs.haptics import SUBSTEPS
 
 TIMESTEP = 1.0 / 2200.0
-#: Closing position at which a fingertip pad touches a held object of half-width ``w``:
-#: the pads' inner surfaces sit 0.036 m from the centre line at zero.
-PAD_GAP = 0.045 - 0.009
+#: How far the pads' inner surfaces sit from the centre line at zero closing: a pad touches a
+#: held box of half-width ``w`` at closing position ``PAD_GAP - w``.
+PAD_GAP = FINGER_BASE_Y - PAD_RADIUS
+#: Hole width minus peg diameter that the board can be built with (m).
+CLEARANCE_RANGE = (0.0002, 0.003)
 
 
 @dataclass
@@ -92,11 +97,9 @@ CYLINDER_HALF_HEIGHT = 0.05
 def cylinder_touch() -> np.ndarray:
     """Closing positions at which each fingertip touches the centred cylinder: the two fingers
     sit at x = +-FINGER_SPREAD, so they meet its curved side later than the thumb."""
-    from manigraph.envs.hand import FINGER_SPREAD, PAD_RADIUS
-
     reach = CYLINDER_RADIUS + PAD_RADIUS
     side = np.sqrt(reach**2 - FINGER_SPREAD**2)
-    return 0.045 - np.array([reach, side, side])
+    return FINGER_BASE_Y - np.array([reach, side, side])
 
 
 def grasp_scene(object_xy=(0.0, 0.0), friction: float = 0.8, mass: float = 0.15) -> Scene:
@@ -192,12 +195,18 @@ def corner_point(shape: str) -> np.ndarray | None:
     return None
 
 
-def peg_scene(shape: str, clearance: float, board_xy=(0.0, 0.0), friction: float = 0.3) -> Scene:
-    if not 0.0002 <= clearance <= 0.003:
+def check_clearance(clearance: float) -> None:
+    """Raises ValueError for a clearance the board cannot be built with."""
+    lo, hi = CLEARANCE_RANGE
+    if not (np.isfinite(clearance) and lo <= clearance <= hi):
         raise ValueError(
-            f"clearance {clearance * 1000:.2f} mm is impossible for this board: the hole must be "
-            "0.2 to 3 mm wider than the 8 mm peg"
+            f"clearance {clearance * 1000:.2f} mm is impossible: the hole must be {lo * 1000:.1f} "
+            f"to {hi * 1000:.0f} mm wider than the 8 mm peg (the papers used 0.5 to 1 mm)"
         )
+
+
+def peg_scene(shape: str, clearance: float, board_xy=(0.0, 0.0), friction: float = 0.3) -> Scene:
+    check_clearance(clearance)
     half_hole = PEG_RADIUS + clearance / 2
     hw = GROOVE_WIDTH / 2
     z_floor = BOARD_TOP - GROOVE_DEPTH

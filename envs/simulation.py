@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from manigraph.envs.hand import BASE_JOINTS, BASE_KP_LINEAR, ELECTRODES, FINGERS
+from manigraph.envs.hand import BASE_JOINTS, ELECTRODES, FINGERS
 from manigraph.envs.haptics import SUBSTEPS, HapticModel, NoiseModel
 
 
@@ -190,8 +190,3 @@ class Simulation:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-
-
-#: Force along an axis, in metres of servo overtravel (target beyond the surface).
-def overtravel(force: float) -> float:
-    return force / BASE_KP_LINEAR

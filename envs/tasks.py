@@ -69,11 +69,10 @@ class TaskConfig:
             raise TaskConfigError(f"unknown task {self.task!r}; known: {list(TASKS)}")
         if self.groove not in scenes.GROOVES:
             raise TaskConfigError(f"unknown groove {self.groove!r}; known: {list(scenes.GROOVES)}")
-        if not (0.0002 <= self.clearance <= 0.003):
-            raise TaskConfigError(
-                f"clearance {self.clearance * 1000:.2f} mm is impossible: the hole must be 0.2 "
-                "to 3 mm wider than the 8 mm peg (the papers used 0.5 to 1 mm)"
-            )
+        try:
+            scenes.check_clearance(self.clearance)
+        except ValueError as e:
+            raise TaskConfigError(str(e)) from None
         if not (np.isfinite(self.variability) and 0.0 <= self.variability <= 3.0):
             raise TaskConfigError(f"variability must be in [0, 3], got {self.variability}")
 
