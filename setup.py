@@ -10,6 +10,7 @@ ROOTS = {
     "manigraph": "rust/python/manigraph",
     "manigraph.envs": "envs",
     "manigraph.policies": "policies",
+    "manigraph.configs": "configs",
 }
 
 packages = []

@@ -62,10 +62,22 @@ class Recording:
             "vibration": self.vibration.reshape(t, -1),
         }
 
+    def oracle_frames(self) -> np.ndarray:
+        """(T, 64): the raw frames the oracle reads (F/T, E1..E19 of each finger, tcp height)."""
+        t = self.num_frames
+        el = self.electrodes[:, :, : len(ELECTRODES)].reshape(t, -1)
+        return np.concatenate([self.ft, el, self.pose[:, 2:3]], axis=1)
+
     def to_demonstration(self):
         from manigraph.synthetic import Demonstration
 
         return Demonstration(self.signals(), list(self.events), RATE_HZ)
+
+
+def oracle_frame(frame: Frame) -> np.ndarray:
+    """(64,): one frame as the oracle reads it (F/T, E1..E19 of each finger, tcp height)."""
+    el = frame.electrodes[:, : len(ELECTRODES)].ravel()
+    return np.concatenate([frame.ft, el, frame.pose[2:3]])
 
 
 def extract_events(states: list[dict[str, bool]], order: tuple[str, ...]) -> list[tuple[str, int]]:
@@ -119,7 +131,8 @@ class Episode:
     def frames(self) -> int:
         return len(self._states)
 
-    def _record(self, frame: Frame) -> None:
+    def record_frame(self, frame: Frame) -> None:
+        """Records one frame (the controller calls it for every frame it runs)."""
         sim, ctl, r = self.sim, self.controller, self._rows
         self.task.physics_update(sim)
         self.task.track(sim, self.history)
@@ -134,10 +147,26 @@ class Episode:
         if self.on_frame is not None:
             self.on_frame(frame)
 
+    def oracle_frames(self, first: int = 0, last: int | None = None) -> np.ndarray:
+        """(n, 64): recorded frames ``first:last`` as the oracle reads them."""
+        r = self._rows
+        ft = np.asarray(r["ft"][first:last])
+        el = np.asarray(r["electrodes"][first:last])[:, :, : len(ELECTRODES)]
+        z = np.asarray(r["pose"][first:last])[:, 2:3]
+        return np.concatenate([ft, el.reshape(len(ft), -1), z], axis=1)
+
+    def recording_success(self) -> bool:
+        """Ground truth: whether the task has succeeded so far (evaluation only)."""
+        return bool(self.task.success(self.sim, self.history))
+
+    def contact_state(self) -> dict[str, bool]:
+        """Ground truth of the present frame (evaluation only)."""
+        return self._states[-1] if self._states else self.task.contact_state(self.sim)
+
     def run(self, motion: Motion, goal: Callable[[Frame], bool] | None = None) -> bool:
         """Runs one motion, recording it; returns whether ``goal`` ended it early."""
         self.motions.append((motion.name, self.frames))
-        _, fired = self.controller.run(motion, self._record, goal)
+        _, fired = self.controller.run(motion, self.record_frame, goal)
         return fired
 
     def demonstrate(self, rng: np.random.Generator | None = None) -> Recording:
@@ -190,4 +219,4 @@ def demonstrate(
         ep.close()
 
 
-__all__ = ["Episode", "Recording", "demonstrate", "extract_events", "FINGERS"]
+__all__ = ["Episode", "Recording", "demonstrate", "extract_events", "oracle_frame", "FINGERS"]

@@ -21,6 +21,7 @@ from manigraph.envs.simulation import Frame
 
 EXPLORATION_STEP = 0.005  # m
 EXPLORATION_TURN = np.deg2rad(5.0)
+REST = 1.0  # s
 
 
 @dataclass
@@ -72,13 +73,17 @@ def execute(
 def explore(episode: Episode, rotations: bool = False, duration: float = 0.25) -> tuple[int, int]:
     """The exploratory movements at the end of a skill; returns their frame range.
 
-    Each movement goes out by 5 mm along one end-effector axis (+ and -) and back, keeping the
-    skill's grip and contact force, so the tactile signals show how the contact state responds.
+    After a moment at rest, each movement goes out by 5 mm along one end-effector axis (+ and
+    -) and back, keeping the skill's grip and contact force, so the tactile signals show how the
+    contact state responds.
     """
     ctl = episode.controller
     home = ctl.pose.copy()
     grip, first = ctl.fingers.copy(), episode.frames
     force = (ctl.command[:3] - ctl.pose[:3]) * BASE_KP_LINEAR  # the overtravel the skill left
+    # A moment at rest first: the contact state as it is, not only as it answers a movement
+    # (an oracle judges both).
+    episode.run(Motion("explore_rest", home, REST, grip, force))
     frame = rotation(*home[3:])
     moves = [frame[:, a] * s * EXPLORATION_STEP for a in range(3) for s in (1.0, -1.0)]
     deltas = [np.concatenate([m, np.zeros(3)]) for m in moves]

@@ -31,3 +31,24 @@ def piecewise(d: int, lengths, jump: float, noise: float, seed: int):
 @pytest.fixture
 def make_piecewise():
     return piecewise
+
+
+@pytest.fixture(scope="session")
+def tiny_peg_run(tmp_path_factory):
+    """A small but real pipeline run of the straight-groove peg task, learned up to its
+    manipulation graph (shared by the environment and pipeline tests)."""
+    from manigraph.pipeline.stages import Run
+
+    out = tmp_path_factory.mktemp("tiny_peg")
+    run = Run(out, "peg", TINY, show=False)
+    run.run_until("graph")
+    return run
+
+
+def _tiny():
+    from manigraph.pipeline.stages import RunOptions
+
+    return RunOptions(demonstrations=3, explorations=2, held_out=1, evaluations=1, timesteps=256)
+
+
+TINY = _tiny()

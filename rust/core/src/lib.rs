@@ -16,6 +16,7 @@ pub mod contact;
 pub mod cpu;
 pub mod error;
 pub mod graph;
+pub mod oracle;
 pub mod rng;
 pub mod sparse;
 pub mod special;

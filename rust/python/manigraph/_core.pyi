@@ -1,7 +1,7 @@
 """Type stubs of the native module ``manigraph._core`` (checked against it by the tests)."""
 
 from os import PathLike
-from typing import final
+from typing import Any, final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -160,6 +160,8 @@ class SkillGraph:
         target_poses: ArrayLike | None = None,
         target_forces: ArrayLike | None = None,
         *,
+        target_grips: ArrayLike | None = None,
+        end: ArrayLike | None = None,
         task: str = "task",
         angle_weight: float = 0.05,
         n_skills: int | None = None,
@@ -227,6 +229,8 @@ class ManipulationGraph:
         skills: ArrayLike,
         nominal: ArrayLike,
         *,
+        detector_features: ArrayLike | None = None,
+        detector_rows: ArrayLike | None = None,
         n_modes: int | None = None,
         max_modes: int = 12,
         seed: int = 0,
@@ -342,4 +346,30 @@ def st_hmp_features(
 ) -> NDArray[np.float64]: ...
 def hmp_features(
     window: ArrayLike, dictionary: ArrayLike, sparsity: int = 4, patch: int = 3
+) -> NDArray[np.float64]: ...
+
+FRAME_DIM: int
+FEATURE_DIM: int
+REWARD_TERMS: list[str]
+
+@final
+class Oracle:
+    def __init__(
+        self, graph: ManipulationGraph, num_envs: int = 1, config: dict[str, object] | None = None
+    ) -> None: ...
+    @property
+    def num_envs(self) -> int: ...
+    @property
+    def num_modes(self) -> int: ...
+    @property
+    def goal_skill(self) -> int: ...
+    @property
+    def config(self) -> dict[str, object]: ...
+    def reset(self, env: int, skill: int | None = None) -> None: ...
+    def set_skill(self, env: int, skill: int) -> None: ...
+    def skill(self, env: int) -> int: ...
+    def step(self, frames: ArrayLike) -> dict[str, NDArray[Any]]: ...
+
+def window_features(
+    frames: ArrayLike, window: int = 20, stride: int = 10
 ) -> NDArray[np.float64]: ...

@@ -1,10 +1,12 @@
 """The ``manigraph`` command line.
 
-``manigraph run`` is the main job. For now it segments a multimodal demonstration (the bundled
-grasp-lift-place demonstration unless ``--input`` names another) with joint BOCPD, compares the
-joint model with each single modality by the papers' event scores (001 §4.1), and writes a run
-folder with ``segmentation.png`` and ``report.json``. Later stages of the pipeline (skill graph,
-modes, oracle, policies) join it as they land.
+``manigraph run TASK`` is the main job: demonstrations, segmentation, skill graph, replays with
+exploration and failures, modes and the manipulation graph, scripted baselines, a recovery
+policy trained against the graph's oracle, and its evaluation against simulator ground truth,
+written to a run folder with figures, ``report.md`` and ``report.json``. Each stage is also a
+subcommand (``manigraph graph peg`` runs up to the manipulation graph); a run resumes from what
+its folder already holds. ``manigraph segment`` segments one demonstration file (the bundled
+grasp demonstration by default) and compares the modalities.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ def _stage(msg: str) -> float:
     return time.perf_counter()
 
 
-def run(args: argparse.Namespace) -> int:
+def segment_demo(args: argparse.Namespace) -> int:
     out = Path(args.out)
     t0 = _stage(f"loading {'bundled demonstration' if args.input is None else args.input}")
     demo = bundled_demonstration() if args.input is None else load_demonstration(args.input)
@@ -115,16 +117,60 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def pipeline(args: argparse.Namespace) -> int:
+    from manigraph.pipeline.stages import Run, RunOptions
+
+    options = RunOptions.quick(args.seed) if args.quick else RunOptions(seed=args.seed)
+    if args.timesteps is not None:
+        options = RunOptions(**{**options.__dict__, "timesteps": args.timesteps})
+    out = args.out or f"runs/{args.task}{'-quick' if args.quick else ''}"
+    t0 = time.perf_counter()
+    stage = "report" if args.command == "run" else args.command
+    run = Run(out, args.task, options)
+    result = run.run_until(stage)
+    if stage == "report":
+        p = result["policies"]
+        print(
+            f"\n{args.task}: {result['skill_graph']['nodes']} skills, {len(result['modes'])} modes"
+        )
+        print(f"oracle agreement with ground truth {result['oracle']['agreement']:.0%}")
+        for name, r in p.items():
+            print(
+                f"  {name:<10} success nominal {r['nominal']['success_rate']:>4.0%}, "
+                f"perturbed {r['perturbed']['success_rate']:>4.0%}"
+            )
+        print(f"\nwrote {Path(out) / 'report.md'} and {Path(out) / 'report.json'}")
+    _stage(f"{stage} done in {time.perf_counter() - t0:.1f} s ({out})")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
+    from manigraph.pipeline.stages import STAGES, TASK_NAMES
+
     parser = argparse.ArgumentParser(prog="manigraph", description=__doc__.split("\n\n")[0])
     parser.add_argument("--version", action="version", version=f"manigraph {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("run", help="run the main job on built-in defaults")
-    p.add_argument("--out", default="runs/demo", help="run folder (default: runs/demo)")
+    for name in ("run", *STAGES[:-1]):
+        what = "the whole pipeline" if name == "run" else f"the pipeline up to {name}"
+        p = sub.add_parser(name, help=f"run {what} for a task")
+        p.add_argument(
+            "task",
+            nargs="?",
+            default="peg",
+            choices=TASK_NAMES,
+            help="task (default: peg, the straight groove)",
+        )
+        p.add_argument("--out", default=None, help="run folder (default: runs/TASK[-quick])")
+        p.add_argument("--quick", action="store_true", help="small sizes: a few minutes on 2 cores")
+        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--timesteps", type=int, default=None, help="RL training steps")
+        p.set_defaults(func=pipeline)
+    p = sub.add_parser("segment", help="segment one demonstration file and compare modalities")
+    p.add_argument("--out", default="runs/segment", help="run folder (default: runs/segment)")
     p.add_argument("--input", default=None, help="a demonstration .npz (default: bundled)")
     p.add_argument("--config", default=None, help="a segmentation TOML config")
     p.add_argument("--window", type=int, default=10, help="event tolerance in frames (default: 10)")
-    p.set_defaults(func=run)
+    p.set_defaults(func=segment_demo)
     return parser
 
 
@@ -133,6 +179,6 @@ def main(argv: list[str] | None = None) -> int:
     np.seterr(all="ignore")
     try:
         return args.func(args)
-    except ManigraphError as e:
+    except (ManigraphError, ValueError, OSError) as e:
         print(f"manigraph: error: {e}", file=sys.stderr)
         return 2

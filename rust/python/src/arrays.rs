@@ -58,3 +58,24 @@ fn as_float_array<'py>(
         })
     })
 }
+
+/// A row-major float64 block `(a, b, c)` from any 3-D array-like.
+pub fn tensor3(
+    py: Python<'_>,
+    name: &str,
+    obj: &Bound<'_, PyAny>,
+) -> PyResult<(Vec<f64>, [usize; 3])> {
+    let arr = as_float_array(py, name, obj)?;
+    let ndim: usize = arr.getattr("ndim")?.extract()?;
+    let arr = arr
+        .cast_into::<numpy::PyArray3<f64>>()
+        .map_err(|_| ShapeError::new_err(format!("{name}: expected a 3-D array, got {ndim}-D")))?;
+    let ro = arr.readonly();
+    let s = ro.shape();
+    let shape = [s[0], s[1], s[2]];
+    let data = match ro.as_slice() {
+        Ok(v) => v.to_vec(),
+        Err(_) => ro.as_array().iter().copied().collect(),
+    };
+    Ok((data, shape))
+}

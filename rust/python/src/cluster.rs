@@ -68,6 +68,7 @@ fn spectral_clustering(
         sigma,
         seed,
         n_init,
+        ..SpectralOptions::default()
     };
     let r = py.detach(|| guarded(|| cluster(&data, dim, &options)))?;
     Ok(PySpectralResult {

@@ -75,9 +75,11 @@ impl PySkillGraph {
     /// Builds a skill graph from segment ends: `final_poses` (N, 6) as position + Euler angles,
     /// `demo` (N,) the demonstration of each segment, `start` (N,) its first frame (order within
     /// a demonstration; default: the given order), optional `target_poses` / `target_forces`
-    /// (N, 6) for the controller targets.
+    /// (N, 6) for the controller targets, `target_grips` (N, g) for gripper targets and `end`
+    /// (N,) each segment's end frame (exclusive; gives the skills' durations).
     #[staticmethod]
     #[pyo3(signature = (final_poses, demo, start=None, target_poses=None, target_forces=None, *,
+                        target_grips=None, end=None,
                         task="task", angle_weight=0.05, n_skills=None, max_skills=12, seed=0))]
     #[allow(clippy::too_many_arguments)]
     fn build(
@@ -87,6 +89,8 @@ impl PySkillGraph {
         start: Option<&Bound<'_, PyAny>>,
         target_poses: Option<&Bound<'_, PyAny>>,
         target_forces: Option<&Bound<'_, PyAny>>,
+        target_grips: Option<&Bound<'_, PyAny>>,
+        end: Option<&Bound<'_, PyAny>>,
         task: &str,
         angle_weight: f64,
         n_skills: Option<usize>,
@@ -108,6 +112,29 @@ impl PySkillGraph {
             None => (0..n).collect(),
         };
         check_rows("start", start.len(), n)?;
+        let end = match end {
+            Some(e) => {
+                let e = indices(py, "end", e)?;
+                check_rows("end", e.len(), n)?;
+                if let Some(i) = (0..n).find(|&i| e[i] <= start[i]) {
+                    return Err(to_py(Error::invalid(
+                        format!("end[{i}]"),
+                        e[i],
+                        format!("must be after start[{i}] = {}", start[i]),
+                    )));
+                }
+                e
+            }
+            None => start.iter().map(|s| s + 1).collect(),
+        };
+        let grips = match target_grips {
+            Some(g) => {
+                let (v, r, c) = matrix(py, "target_grips", g)?;
+                check_rows("target_grips", r, n)?;
+                Some((v, c))
+            }
+            None => None,
+        };
         let six = |name: &str, obj: Option<&Bound<'_, PyAny>>| -> PyResult<Option<Vec<f64>>> {
             obj.map(|o| {
                 let (v, r, c) = matrix(py, name, o)?;
@@ -133,10 +160,11 @@ impl PySkillGraph {
             .map(|i| Segment {
                 demo: demo[i],
                 start: start[i],
-                end: start[i] + 1,
+                end: end[i],
                 final_pose: row(&poses, i),
                 target_pose: tp.as_ref().map(|v| row(v, i)),
                 target_force: tf.as_ref().map(|v| row(v, i)),
+                target_grip: grips.as_ref().map(|(v, c)| v[i * c..(i + 1) * c].to_vec()),
             })
             .collect();
         let options = SkillGraphOptions {
@@ -338,7 +366,7 @@ impl PyModeDetector {
 /// The manipulation graph of a task (000 §III-E).
 #[pyclass(module = "manigraph", name = "ManipulationGraph", frozen)]
 pub struct PyManipulationGraph {
-    inner: core::ManipulationGraph,
+    pub(crate) inner: core::ManipulationGraph,
     #[pyo3(get)]
     task: String,
     labels: Vec<usize>,
@@ -348,8 +376,12 @@ pub struct PyManipulationGraph {
 impl PyManipulationGraph {
     /// Discovers modes from exploration features (N, F) after skill replays, given per
     /// exploration the skill it followed (N,) and whether that execution was nominal (N,).
+    /// With `detector_features` (M, F) and `detector_rows` (M,) naming each row's exploration,
+    /// the mode detector is fitted on those rows (e.g. the short windows the oracle judges)
+    /// instead of on `features`.
     #[staticmethod]
-    #[pyo3(signature = (skill_graph, features, skills, nominal, *, n_modes=None, max_modes=12, seed=0))]
+    #[pyo3(signature = (skill_graph, features, skills, nominal, *, detector_features=None,
+                        detector_rows=None, n_modes=None, max_modes=12, seed=0))]
     #[allow(clippy::too_many_arguments)]
     fn build(
         py: Python<'_>,
@@ -357,11 +389,34 @@ impl PyManipulationGraph {
         features: &Bound<'_, PyAny>,
         skills: &Bound<'_, PyAny>,
         nominal: &Bound<'_, PyAny>,
+        detector_features: Option<&Bound<'_, PyAny>>,
+        detector_rows: Option<&Bound<'_, PyAny>>,
         n_modes: Option<usize>,
         max_modes: usize,
         seed: u64,
     ) -> PyResult<Self> {
         let (f, rows, dim) = matrix(py, "features", features)?;
+        let detector = match (detector_features, detector_rows) {
+            (None, None) => None,
+            (Some(df), Some(dr)) => {
+                let (df, m, ddim) = matrix(py, "detector_features", df)?;
+                if ddim != dim {
+                    return Err(to_py(Error::shape(
+                        "detector_features",
+                        format!("{dim} columns, like features"),
+                        format!("{ddim} columns"),
+                    )));
+                }
+                let dr = indices(py, "detector_rows", dr)?;
+                check_rows("detector_rows", dr.len(), m)?;
+                Some((df, dr))
+            }
+            _ => {
+                return Err(InvalidParameterError::new_err(
+                    "detector_features and detector_rows go together: give both or neither",
+                ));
+            }
+        };
         let skills = indices(py, "skills", skills)?;
         check_rows("skills", skills.len(), rows)?;
         let nominal: Vec<bool> = vector(py, "nominal", nominal)?
@@ -384,7 +439,13 @@ impl PyManipulationGraph {
             guarded(|| {
                 let set = core::discover_modes(&f, dim, &explorations, sg.num_skills(), &options)?;
                 let labels = set.labels.clone();
-                Ok((core::ManipulationGraph::new(sg, set, &f, dim)?, labels))
+                let graph = match &detector {
+                    None => core::ManipulationGraph::new(sg, set, &f, dim)?,
+                    Some((df, dr)) => {
+                        core::ManipulationGraph::with_detector_rows(sg, set, df, dim, dr)?
+                    }
+                };
+                Ok((graph, labels))
             })
         })?;
         Ok(Self {

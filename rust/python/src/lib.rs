@@ -8,6 +8,7 @@ mod cluster;
 mod contact;
 mod errors;
 mod graph;
+mod oracle;
 mod sparse;
 mod svm;
 
@@ -17,6 +18,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     bocpd::register(m)?;
     cluster::register(m)?;
     graph::register(m)?;
+    oracle::register(m)?;
     contact::register(m)?;
     sparse::register(m)?;
     svm::register(m)?;

@@ -2,11 +2,7 @@
 //! diagonal, the random-walk Laplacian `L = I - D^-1 K` through its symmetric form, the number
 //! of clusters by the eigengap, and k-means++ on the eigenvector embedding.
 
-use faer::dyn_stack::{MemBuffer, MemStack};
-use faer::matrix_free::eigen::{
-    PartialEigenParams, partial_self_adjoint_eigen, partial_self_adjoint_eigen_scratch,
-};
-use faer::{Col, Mat, Par, Side};
+use faer::{Mat, Side};
 
 use crate::cpu::clear_upper_vector_state;
 use crate::error::{Error, Result, check_rows};
@@ -14,13 +10,11 @@ use crate::special::exp_nonpositive;
 
 use super::kmeans::kmeans;
 
-/// Above this many points the eigenvectors come from faer's partial (Lanczos) solver; below,
-/// the full decomposition is as fast and exact.
-const PARTIAL_EIGEN_ABOVE: usize = 600;
-
-/// Convergence tolerance of the partial solver: the embedding only has to separate clusters,
-/// and the eigengap only has to be read to a few digits.
-const PARTIAL_TOLERANCE: f64 = 1e-8;
+// The eigenpairs come from faer's full self-adjoint decomposition. faer 0.24's partial
+// (Lanczos) solver was faster at n = 1000 (13 ms against 168 ms) but never returned on the
+// exploration windows of the peg task (1044 points in tight, nearly duplicated clusters): on a
+// Krylov breakdown its reorthogonalisation loops forever on the vanishing residual, and neither
+// a random start nor fewer restarts avoided it. A clustering that may hang is worse than a slow one.
 
 /// Options of [`spectral_clustering`]; `Default` gives the documented defaults.
 #[derive(Debug, Clone, PartialEq)]
@@ -31,11 +25,17 @@ pub struct SpectralOptions {
     pub min_clusters: usize,
     pub max_clusters: usize,
     /// Kernel width; None uses the median, over points, of the distance to their k-th nearest
-    /// neighbour with `k = min(7, max(1, floor(sqrt(n))))` (Zelnik-Manor & Perona's local
+    /// neighbour with `k = min(7, max(1, floor(sqrt(n)) - 1))` (Zelnik-Manor & Perona's local
     /// scale, pooled): a within-cluster scale, where the median pairwise distance would be a
     /// between-cluster one and blur the clusters. k shrinks with n so that it stays inside a
-    /// cluster of a small data set (6 demonstrations give clusters of 6 segments).
+    /// cluster of a small data set: 6 demonstrations of 6 skills give 36 points in clusters of
+    /// 6, where the 5th neighbour is the farthest one inside a point's own cluster.
     pub sigma: Option<f64>,
+    /// With the default width, a floor on it as a fraction of the median pairwise distance.
+    /// Near-deterministic data (simulated explorations of one contact state agree to a few
+    /// thousandths) makes the local scale the jitter inside a state, and the clustering then
+    /// splits states into their near-duplicate sub-blobs; mode discovery sets 0.2.
+    pub sigma_floor: Option<f64>,
     pub seed: u64,
     /// k-means++ restarts; the lowest inertia wins.
     pub n_init: usize,
@@ -48,6 +48,7 @@ impl Default for SpectralOptions {
             min_clusters: 2,
             max_clusters: 10,
             sigma: None,
+            sigma_floor: None,
             seed: 0,
             n_init: 10,
         }
@@ -70,7 +71,9 @@ pub struct SpectralResult {
 
 /// The neighbour whose distance sets the default kernel width (see `SpectralOptions::sigma`).
 fn neighbour_for_scale(n: usize) -> usize {
-    ((n as f64).sqrt().floor() as usize).clamp(1, 7)
+    ((n as f64).sqrt().floor() as usize)
+        .saturating_sub(1)
+        .clamp(1, 7)
 }
 
 /// Each point's distance to its k-th nearest distinct point (duplicates carry no scale), or
@@ -166,10 +169,14 @@ pub fn spectral_clustering(
     }
     let sigma = options.sigma.unwrap_or_else(|| {
         let m = median(knn_distances(&d2, n, neighbour_for_scale(n).min(n - 1)));
-        if m > 0.0 {
+        let local = if m > 0.0 {
             m
         } else {
             median(distances.iter().copied().filter(|v| *v > 0.0).collect())
+        };
+        match options.sigma_floor {
+            Some(f) => local.max(f * median(distances.clone())),
+            None => local,
         }
     });
     let scale = -0.5 / (sigma * sigma);
@@ -202,7 +209,7 @@ pub fn spectral_clustering(
     let inv_sqrt_deg: Vec<f64> = degree.iter().map(|g| 1.0 / g.sqrt()).collect();
 
     // M = D^-1/2 K D^-1/2 has eigenvalues 1 - lambda(L): the smallest of L are the largest
-    // of M, which the shift M + I makes the largest in magnitude for the partial solver.
+    // of M, shifted to M + I so that all are positive.
     let wanted = (options.n_clusters.unwrap_or(options.max_clusters) + 1).min(n);
     let shifted = Mat::<f64>::from_fn(n, n, |i, j| {
         affinity[i * n + j] * inv_sqrt_deg[i] * inv_sqrt_deg[j] + if i == j { 1.0 } else { 0.0 }
@@ -285,7 +292,7 @@ struct Component {
     matrix: Mat<f64>,
     /// Its largest eigenvalues, descending (at most the `m` asked for).
     values: Vec<f64>,
-    /// Their eigenvectors, when the solver produced them anyway (the partial solver does).
+    /// Their eigenvectors, once computed.
     vectors: Option<Mat<f64>>,
 }
 
@@ -306,23 +313,17 @@ fn spectrum(a: &Mat<f64>, m: usize) -> Result<Spectrum> {
         let s = members.len();
         let matrix = Mat::<f64>::from_fn(s, s, |i, j| a[(members[i], members[j])]);
         let want = m.min(s);
-        let (values, vectors) = match (s > PARTIAL_EIGEN_ABOVE && 4 * want < s)
-            .then(|| partial_eigenpairs(&matrix, want))
-            .flatten()
-        {
-            Some((values, vectors)) => (values, Some(vectors)),
-            None => {
-                let mut all =
-                    matrix
-                        .self_adjoint_eigenvalues(Side::Lower)
-                        .map_err(|e| Error::Config {
-                            name: "eigendecomposition".into(),
-                            reason: format!("did not converge ({e:?})"),
-                        })?;
-                all.reverse();
-                all.truncate(want);
-                (all, None)
-            }
+        let (values, vectors) = {
+            let mut all =
+                matrix
+                    .self_adjoint_eigenvalues(Side::Lower)
+                    .map_err(|e| Error::Config {
+                        name: "eigendecomposition".into(),
+                        reason: format!("did not converge ({e:?})"),
+                    })?;
+            all.reverse();
+            all.truncate(want);
+            (all, None)
         };
         comps.push(Component {
             members,
@@ -411,28 +412,6 @@ fn full_eigenpairs(a: &Mat<f64>, m: usize) -> Result<(Vec<f64>, Mat<f64>)> {
     Ok((values, vectors))
 }
 
-/// faer's partial Lanczos solver; None when it does not converge on all `m` pairs.
-fn partial_eigenpairs(a: &Mat<f64>, m: usize) -> Option<(Vec<f64>, Mat<f64>)> {
-    let n = a.nrows();
-    let params = PartialEigenParams::default();
-    let mut mem = MemBuffer::new(partial_self_adjoint_eigen_scratch(&a, m, Par::Seq, params));
-    let v0 = Col::<f64>::from_fn(n, |i| 1.0 + 0.01 * ((i * 7919) % 101) as f64);
-    let v0 = &v0 * faer::Scale(1.0 / v0.norm_l2());
-    let mut vectors = Mat::<f64>::zeros(n, m);
-    let mut values = vec![0.0; m];
-    let info = partial_self_adjoint_eigen(
-        vectors.as_mut(),
-        &mut values,
-        &a,
-        v0.as_ref(),
-        PARTIAL_TOLERANCE,
-        Par::Seq,
-        MemStack::new(&mut mem),
-        params,
-    );
-    (info.n_converged_eigen >= m).then_some((values, vectors))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -466,7 +445,26 @@ mod tests {
     }
 
     #[test]
-    fn partial_and_full_solvers_agree() {
+    fn tight_duplicated_clusters_above_a_thousand_points_return() {
+        // The shape of the exploration windows that hung faer's Lanczos solver: a thousand
+        // points in eight tight clusters, most of them exact duplicates.
+        let mut pts = Vec::new();
+        let mut rng = SplitMix64::new(11);
+        for i in 0..1044 {
+            let c = (i % 8) as f64;
+            let jitter = if i % 5 == 0 {
+                1e-3 * rng.next_f64()
+            } else {
+                0.0
+            };
+            pts.extend([c * 3.0 + jitter, (c * 7.0) % 5.0, 0.5 * c]);
+        }
+        let r = spectral_clustering(&pts, 3, &SpectralOptions::default()).unwrap();
+        assert_eq!(r.n_clusters, 8);
+    }
+
+    #[test]
+    fn large_and_small_sets_find_the_blobs() {
         let (pts, _) = blobs(
             &[[0.0, 0.0], [6.0, 0.0], [0.0, 6.0], [6.0, 6.0]],
             100,

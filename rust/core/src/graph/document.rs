@@ -269,6 +269,7 @@ mod tests {
             final_pose: [x, 0.0, 0.0, 0.0, 0.0, 0.0],
             target_pose: None,
             target_force: None,
+            target_grip: None,
         };
         let segments: Vec<Segment> = (0..6)
             .flat_map(|d| [seg(d, 0, 0.01 * d as f64), seg(d, 1, 1.0 + 0.01 * d as f64)])

@@ -36,6 +36,11 @@ impl ManipulationGraph {
     /// Joins a skill graph with the modes discovered after its replays; `features` are the
     /// explorations' signals the modes were learned from (row-major `n x dim`).
     pub fn new(skills: SkillGraph, modes: ModeSet, features: &[f64], dim: usize) -> Result<Self> {
+        let detector = ModeDetector::fit(features, dim, &modes.labels)?;
+        Self::assemble(skills, modes, detector)
+    }
+
+    fn assemble(skills: SkillGraph, modes: ModeSet, detector: ModeDetector) -> Result<Self> {
         if modes.success_mode.len() != skills.num_skills() {
             return Err(Error::invalid(
                 "modes",
@@ -47,7 +52,6 @@ impl ManipulationGraph {
                 ),
             ));
         }
-        let detector = ModeDetector::fit(features, dim, &modes.labels)?;
         let goal_skill = (0..skills.num_skills())
             .max_by(|&a, &b| {
                 skills.end_probability[a]
@@ -63,6 +67,30 @@ impl ManipulationGraph {
             goal_skill,
             detector,
         })
+    }
+
+    /// Like [`Self::new`], with the detector fitted on other rows than the modes were
+    /// discovered from: `detector_features` (row-major `m x dim`), each row belonging to the
+    /// exploration `detector_rows[i]` and so to its mode. Modes are discovered from one row per
+    /// exploration (000 §III-D); the detector then learns the spread of the short windows the
+    /// oracle judges online.
+    pub fn with_detector_rows(
+        skills: SkillGraph,
+        modes: ModeSet,
+        detector_features: &[f64],
+        dim: usize,
+        detector_rows: &[usize],
+    ) -> Result<Self> {
+        if let Some(i) = detector_rows.iter().position(|&e| e >= modes.labels.len()) {
+            return Err(Error::invalid(
+                format!("detector_rows[{i}]"),
+                detector_rows[i],
+                format!("must name an exploration 0..{}", modes.labels.len()),
+            ));
+        }
+        let labels: Vec<usize> = detector_rows.iter().map(|&e| modes.labels[e]).collect();
+        let detector = ModeDetector::fit(detector_features, dim, &labels)?;
+        Self::assemble(skills, modes, detector)
     }
 
     fn check_mode(&self, mode: usize) -> Result<()> {

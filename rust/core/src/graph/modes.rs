@@ -45,6 +45,11 @@ pub struct ModeSet {
     pub eigenvalues: Vec<f64>,
 }
 
+/// Kernel-width floor of mode discovery, as a fraction of the median pairwise distance of the
+/// standardised features (see `SpectralOptions::sigma_floor`): explorations of one contact
+/// state agree closely, and the local scale alone split states into sub-blobs of 3.
+pub const MODE_SIGMA_FLOOR: f64 = 0.2;
+
 /// Options of [`discover_modes`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct ModeOptions {
@@ -143,6 +148,7 @@ pub fn discover_modes(
             min_clusters: max.min(2),
             max_clusters: max,
             seed: options.seed,
+            sigma_floor: Some(MODE_SIGMA_FLOOR),
             ..SpectralOptions::default()
         },
     )?;
@@ -292,6 +298,28 @@ impl ModeDetector {
             models.push(model);
         }
         Ok(Self { dim, models })
+    }
+
+    /// Posterior over the modes (equal priors) from the per-mode Gaussian log-likelihoods,
+    /// ordered by mode id; `x` must have `dim` finite values (checked by [`Self::classify`]).
+    pub fn posterior(&self, x: &[f64]) -> Vec<f64> {
+        let log_lik: Vec<f64> = self
+            .models
+            .iter()
+            .map(|m| {
+                -0.5 * (distance(m, x) * self.dim as f64
+                    + m.variance.iter().map(|v| v.ln()).sum::<f64>())
+            })
+            .collect();
+        let best = log_lik.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let mut p: Vec<f64> = log_lik.iter().map(|l| (l - best).exp()).collect();
+        let z: f64 = p.iter().sum();
+        p.iter_mut().for_each(|v| *v /= z);
+        let mut out = vec![0.0; p.len()];
+        for (m, v) in self.models.iter().zip(p) {
+            out[m.mode] = v;
+        }
+        out
     }
 
     /// Classifies one exploration signal.

@@ -24,6 +24,9 @@ pub struct Segment {
     /// (100 ms in the papers), when known.
     pub target_pose: Option<Pose>,
     pub target_force: Option<[f64; 6]>,
+    /// Gripper (finger) targets at the same time, when known.
+    #[serde(default)]
+    pub target_grip: Option<Vec<f64>>,
 }
 
 /// Cuts demonstrations at their changepoints. `pose` and `force` are row-major `T x 6`;
@@ -89,6 +92,7 @@ pub fn segments_from_changepoints(
                 final_pose: row(pose, last),
                 target_pose: Some(row(pose, target)),
                 target_force: force.map(|f| row(f, target)),
+                target_grip: None,
             }
         })
         .collect())
@@ -126,6 +130,12 @@ pub struct SkillNode {
     /// Mean controller targets, where the segments had them.
     pub target_pose: Option<Pose>,
     pub target_force: Option<[f64; 6]>,
+    /// Mean gripper targets, where the segments had them (all of one length).
+    #[serde(default)]
+    pub target_grip: Option<Vec<f64>>,
+    /// Mean length of its segments, in frames: how long a replay of the skill takes.
+    #[serde(default)]
+    pub duration: f64,
     /// Segments kept for this skill (after oversegmentation removal).
     pub support: usize,
 }
@@ -155,9 +165,18 @@ pub struct SkillGraph {
     pub eigenvalues: Vec<f64>,
 }
 
-fn features(seg: &Segment, angle_weight: f64) -> [f64; 9] {
+/// Metres that one metre of gripper target counts as when segments are compared: the grasp's
+/// reach, close and pinch end at one pose and differ only in the fingers' commands.
+pub const GRIP_WEIGHT: f64 = 5.0;
+
+fn features(seg: &Segment, angle_weight: f64, grip_len: usize) -> Vec<f64> {
     let p = seg.final_pose;
-    let mut f = [0.0; 9];
+    let mut f = vec![0.0; 9 + grip_len];
+    if let Some(g) = &seg.target_grip {
+        for (o, v) in f[9..].iter_mut().zip(g) {
+            *o = GRIP_WEIGHT * v;
+        }
+    }
     f[..3].copy_from_slice(&p[..3]);
     for a in 0..3 {
         f[3 + 2 * a] = angle_weight * p[3 + a].cos();
@@ -179,6 +198,23 @@ fn mean_pose(poses: &[Pose]) -> Pose {
         out[i] = s.atan2(c);
     }
     out
+}
+
+/// The mean gripper target of segments that all have one of the same length.
+fn mean_grip(members: &[&Segment]) -> Option<Vec<f64>> {
+    let grips: Vec<&Vec<f64>> = members
+        .iter()
+        .filter_map(|s| s.target_grip.as_ref())
+        .collect();
+    let first = grips.first()?;
+    if grips.len() != members.len() || grips.iter().any(|g| g.len() != first.len()) {
+        return None;
+    }
+    Some(
+        (0..first.len())
+            .map(|j| grips.iter().map(|g| g[j]).sum::<f64>() / grips.len() as f64)
+            .collect(),
+    )
 }
 
 impl SkillGraph {
@@ -203,14 +239,25 @@ impl SkillGraph {
         for (i, s) in segments.iter().enumerate() {
             check_finite(&format!("segments[{i}].final_pose"), &s.final_pose, 6, 0)?;
         }
+        // Gripper targets join the clustering when every segment has them, all of one length.
+        let grip_len = match segments[0].target_grip.as_ref().map(Vec::len) {
+            Some(n)
+                if segments
+                    .iter()
+                    .all(|s| s.target_grip.as_ref().map(Vec::len) == Some(n)) =>
+            {
+                n
+            }
+            _ => 0,
+        };
         let points: Vec<f64> = segments
             .iter()
-            .flat_map(|s| features(s, options.angle_weight))
+            .flat_map(|s| features(s, options.angle_weight, grip_len))
             .collect();
         let max = options.max_skills.min(segments.len()).max(1);
         let clustering = spectral_clustering(
             &points,
-            9,
+            9 + grip_len,
             &SpectralOptions {
                 n_clusters: options.n_skills,
                 min_clusters: 1.max(max.min(2)),
@@ -267,6 +314,12 @@ impl SkillGraph {
                 goal_pose: mean_pose(&poses),
                 target_pose: (!targets.is_empty()).then(|| mean_pose(&targets)),
                 target_force: (!forces.is_empty()).then(|| mean6(&forces)),
+                target_grip: mean_grip(&members),
+                duration: members
+                    .iter()
+                    .map(|s| (s.end - s.start) as f64)
+                    .sum::<f64>()
+                    / members.len().max(1) as f64,
                 support: members.len(),
             });
         }
@@ -425,6 +478,7 @@ mod tests {
             final_pose: pose,
             target_pose: Some(pose),
             target_force: Some([0.0, 0.0, 1.0, 0.0, 0.0, 0.0]),
+            target_grip: None,
         }
     }
 

@@ -1,0 +1,82 @@
+"""Perturbations that make a replayed skill graph fail, per task: the papers' failure cases.
+
+The robot never sees these: they change the world (where the object is, its friction) and the
+replay, which only knows what it learned, runs into a failure mode. Mode discovery replays the
+graph under them to find the failure modes; recovery environments start from them. Each case
+draws its perturbation from a range, seeded, so no two failure starts are quite the same.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from manigraph.envs.tasks import NOMINAL, Perturbation, TaskConfig, TaskConfigError
+
+
+@dataclass(frozen=True)
+class FailureCase:
+    name: str
+    description: str
+    draw: Callable[[np.random.Generator], Perturbation]
+
+
+def _u(rng: np.random.Generator, lo: float, hi: float) -> float:
+    return float(rng.uniform(lo, hi))
+
+
+_CASES: dict[str, tuple[FailureCase, ...]] = {
+    "grasp": (
+        FailureCase(
+            "slip",
+            "low friction: the cylinder slips out of the pinch when lifted",
+            lambda r: Perturbation(friction_scale=_u(r, 0.08, 0.15)),
+        ),
+    ),
+    "unscrew": (
+        FailureCase(
+            "miss_head",
+            "screw 6-9 mm off: the blade lands beside the head",
+            lambda r: Perturbation(object_offset=(_u(r, 0.006, 0.009), 0.0)),
+        ),
+        FailureCase(
+            "slot_turned",
+            "slot turned ~90 degrees: the blade twists on the head without entering it",
+            lambda r: Perturbation(object_yaw=_u(r, 1.4, 1.75)),
+        ),
+    ),
+    "peg": (
+        FailureCase(
+            "miss_groove",
+            "board 7-11 mm off across the groove: the peg slides over the surface beside it",
+            lambda r: Perturbation(object_offset=(0.0, _u(r, 0.007, 0.011))),
+        ),
+    ),
+}
+
+
+def failure_cases(config: TaskConfig) -> tuple[FailureCase, ...]:
+    return _CASES[config.task]
+
+
+def failure_case(config: TaskConfig, name: str | None = None) -> FailureCase:
+    """The named failure case of the task (default: its first)."""
+    cases = failure_cases(config)
+    if name is None:
+        return cases[0]
+    for c in cases:
+        if c.name == name:
+            return c
+    raise TaskConfigError(
+        f"unknown failure case {name!r} for task {config.task}; known: {[c.name for c in cases]}"
+    )
+
+
+def nominal(config: TaskConfig, rng: np.random.Generator) -> Perturbation:
+    """The world as demonstrated, with the small placement differences of a real setup (+-1 mm;
+    the screw sits in a fixture)."""
+    if config.task == "unscrew":
+        return NOMINAL
+    return Perturbation(object_offset=tuple(rng.uniform(-0.001, 0.001, size=2)))

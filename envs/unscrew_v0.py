@@ -1,0 +1,70 @@
+"""Unscrew a screw with a held screwdriver (METHODS §3), version 0."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from manigraph.envs.oracle_env import OracleEnv
+from manigraph.envs.tasks import TaskConfig
+
+
+class UnscrewEnv(OracleEnv):
+    """## Description
+    The hand holds a screwdriver, brings its blade to a slotted screw head, inserts it and
+    twists until the screw turns. Failure cases: ``miss_head`` (the screw 6-9 mm off, the blade
+    lands beside the head) and ``slot_turned`` (the slot turned ~90 degrees, the blade twists on
+    the head without entering the slot).
+
+    ## Action Space
+    ``Box(-1, 1, (6,), float32)``: per step (50 ms, 5 frames) the tcp moves by up to 2 mm in
+    x, y, z and 0.02 rad in yaw, the desired contact force along -z changes by up to 0.5 N (kept
+    in [0, 10] N) and the fingers close or open by up to 0.5 mm (within 5 mm of the skill's
+    grip). An action outside the space raises :class:`~manigraph.envs.ActionError`.
+
+    ## Observation Space
+    ``Box(-10, 10, (18 + n_modes + n_skills,), float32)``: commanded displacement (x, y, z per
+    cm, yaw per 0.1 rad), desired force (per 5 N), grip change (per 2 mm), wrist force (per
+    10 N) and torque (per N m), per finger the mean and peak electrode change (per 100
+    counts), then the oracle's belief over the graph's modes and its current skill, one-hot.
+    ``n_modes`` and ``n_skills`` come from the graph file.
+
+    ## Rewards
+    From the oracle (weights configurable through ``oracle={"weights": {...}}``): ``success``
+    (+5) when the skill's success mode is entered, ``goal`` (+10) at the goal skill's,
+    ``progress`` (+1 per graph step toward the goal), ``failure`` (-1) when another known mode
+    is entered, ``novel`` (-0.5) for a state like no known mode, ``force`` (-0.05 per N of
+    wrist force above 25 N), ``time`` (-0.01 per step). Each term is in ``info["reward_<term>"]``.
+
+    ## Starting State
+    ``kind="recovery"``: the skill graph is replayed with the oracle as goal detector (two
+    retries with +1 N) under a
+    perturbation of the failure case (``failure_case``) until a skill's goal is not detected;
+    the episode starts there (``info["failure_start"]`` says whether a failure was reached
+    within 5 draws). ``kind="task"``: the hand at its start pose, the world nominal or perturbed
+    (half each).
+
+    ## Episode End
+    Terminated when the oracle sees the start skill's success mode (recovery) or the goal
+    skill's (task). Truncated at ``max_episode_steps`` (80 for recovery, 400 for the task).
+    ``info["ground_truth_task_success"]`` is the simulator's verdict, for evaluation only.
+
+    ## Arguments
+    ``kind`` ("recovery" or "task"), ``graph`` (a manipulation graph file of this task; default
+    the bundled one), ``failure_case``, ``oracle`` (a dict of oracle settings: window, confirm,
+    hazard, force_limit, termination, advance, skip_ahead, weights), ``render_mode``
+    ("rgb_array").
+
+    ## Version History
+    - v0: initial release.
+    """
+
+    def __init__(
+        self,
+        kind: str = "recovery",
+        graph: str | Path | None = None,
+        failure_case: str | None = None,
+        oracle: dict[str, Any] | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        super().__init__(TaskConfig(task="unscrew"), kind, graph, failure_case, oracle, render_mode)

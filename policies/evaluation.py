@@ -1,0 +1,189 @@
+"""Evaluation against simulator ground truth: success rates with 95% intervals for every
+policy, the oracle's agreement with ground truth, per-mode detection rates, and segmentation
+scores per event (METHODS §2, §5).
+
+Policies: ``open_loop`` (replay of the skill graph), ``retry`` (goal detection by the oracle
+and retry with +1 N, the papers' strategy), ``random`` (a random recovery policy where a goal
+is not detected) and ``rl`` (the learned recovery policy there).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from manigraph._core import ManipulationGraph
+from manigraph.envs import failures
+from manigraph.envs.driver import ACTION_DIM
+from manigraph.envs.episodes import Episode
+from manigraph.envs.tasks import TaskConfig
+from manigraph.progress import progress
+from manigraph.skills import PlannedSkill
+
+POLICIES = ("open_loop", "retry", "random", "rl")
+RETRIES = 2
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (95% by default)."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = k / n
+    den = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+@dataclass
+class Rate:
+    successes: int
+    trials: int
+
+    @property
+    def rate(self) -> float:
+        return self.successes / self.trials if self.trials else 0.0
+
+    def to_mapping(self) -> dict:
+        lo, hi = wilson(self.successes, self.trials)
+        return {
+            "success_rate": self.rate,
+            "ci95": [lo, hi],
+            "successes": self.successes,
+            "trials": self.trials,
+        }
+
+
+@dataclass
+class PolicyEvaluation:
+    name: str
+    nominal: Rate
+    perturbed: Rate
+    failure_starts: int = 0  # perturbed executions where the oracle reported a failure
+    recovered: int = 0  # of those, where the recovery reached the skill's success (oracle)
+    oracle_verdicts: list[tuple[bool, bool]] = field(default_factory=list)  # (oracle, truth)
+
+    def to_mapping(self) -> dict:
+        both = Rate(
+            self.nominal.successes + self.perturbed.successes,
+            self.nominal.trials + self.perturbed.trials,
+        )
+        out = both.to_mapping()
+        out["nominal"] = self.nominal.to_mapping()
+        out["perturbed"] = self.perturbed.to_mapping()
+        if self.name in ("random", "rl"):
+            out["recovery"] = Rate(self.recovered, self.failure_starts).to_mapping()
+        return out
+
+
+def policy_replay(
+    name: str,
+    plan: list[PlannedSkill],
+    graph: ManipulationGraph,
+    rl_policy: Callable | None = None,
+    seed: int = 0,
+):
+    from manigraph.policies.replay import GraphReplay
+
+    if name == "open_loop":
+        return GraphReplay(plan, graph, goal_detection=False)
+    if name == "retry":
+        return GraphReplay(plan, graph, max_retries=RETRIES)
+    if name == "random":
+        rng = np.random.default_rng(seed)
+        return GraphReplay(
+            plan, graph, recovery=lambda obs: rng.uniform(-1, 1, ACTION_DIM).astype(np.float32)
+        )
+    if name == "rl":
+        if rl_policy is None:
+            raise ValueError("the rl policy needs a trained model")
+        return GraphReplay(plan, graph, recovery=rl_policy)
+    raise ValueError(f"unknown policy {name!r}; known: {list(POLICIES)}")
+
+
+def evaluate_policy(
+    name: str,
+    config: TaskConfig,
+    plan: list[PlannedSkill],
+    graph: ManipulationGraph,
+    n: int,
+    seed: int,
+    rl_policy: Callable | None = None,
+    failure_case: str | None = None,
+    show: bool = True,
+) -> PolicyEvaluation:
+    """``n`` nominal and ``n`` perturbed executions on held-out seeds."""
+    case = failures.failure_case(config, failure_case)
+    ev = PolicyEvaluation(name, Rate(0, 0), Rate(0, 0))
+    runs = [(True, k) for k in range(n)] + [(False, k) for k in range(n)]
+    for nominal, k in progress(runs, f"evaluating {name}", enabled=show):
+        rng = np.random.default_rng([seed, 17, int(nominal), k])
+        p = failures.nominal(config, rng) if nominal else case.draw(rng)
+        ep = Episode(config, p, int(rng.integers(2**31)))
+        try:
+            result, _ = policy_replay(name, plan, graph, rl_policy, seed + k).run(ep)
+        finally:
+            ep.close()
+        rate = ev.nominal if nominal else ev.perturbed
+        rate.trials += 1
+        rate.successes += int(result.success)
+        ev.oracle_verdicts.append((result.oracle_goal, result.success))
+        if not nominal and result.failure_detected:
+            ev.failure_starts += 1
+            ev.recovered += int(any(r.recovered for r in result.runs))
+    return ev
+
+
+def oracle_agreement(evaluations: list[PolicyEvaluation]) -> dict:
+    pairs = [p for e in evaluations for p in e.oracle_verdicts]
+    agree = sum(int(o == t) for o, t in pairs)
+    tp = sum(int(o and t) for o, t in pairs)
+    fp = sum(int(o and not t) for o, t in pairs)
+    fn = sum(int(t and not o) for o, t in pairs)
+    return {
+        "agreement": agree / len(pairs) if pairs else 0.0,
+        "episodes": len(pairs),
+        "true_positives": tp,
+        "false_positives": fp,
+        "false_negatives": fn,
+    }
+
+
+def mode_detection(graph: ManipulationGraph, train_states: list[str], train_labels, held_out):
+    """Per-mode detection rates on held-out explorations (METHODS §5).
+
+    Each mode is named by the ground-truth contact state most of its training explorations
+    had; a held-out exploration of that state counts as detected when the detector's verdict
+    on it (the mean of its windows) is that mode.
+    """
+    feats, skills, nominal, rows = held_out.per_exploration()
+    first = [int(np.flatnonzero(rows == i)[0]) for i in range(len(skills))]
+    states = [held_out.state[i] for i in first]
+    names = {}
+    for m in range(graph.num_modes):
+        members = [s for s, lab in zip(train_states, train_labels, strict=True) if lab == m]
+        names[m] = Counter(members).most_common(1)[0][0] if members else "?"
+    out = []
+    for mode in graph.modes:
+        m = mode["id"]
+        idx = [
+            i
+            for i in range(len(states))
+            if states[i] == names[m] and int(skills[i]) in mode["skills"]
+        ]
+        hits = sum(int(graph.classify(feats[i]).mode == m) for i in idx)
+        out.append(
+            {
+                "id": m,
+                "kind": mode["kind"],
+                "state": names[m],
+                "skills": mode["skills"],
+                "detection_rate": hits / len(idx) if idx else None,
+                "explorations": len(idx),
+            }
+        )
+    return out

@@ -1,0 +1,227 @@
+"""Replaying a learned skill graph: open loop, with goal detection and retry (the papers'
+strategy, METHODS §4), and with a recovery policy that takes over where the oracle sees a
+failure (manigraph's step).
+
+The oracle is the goal detector: a skill ends when the oracle sees the success mode of that
+skill, or of one further along the graph. Without goal detection (open loop) each skill runs
+its learned duration. Either way the oracle watches every frame, so its verdicts can be compared
+with the simulator's ground truth afterwards.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from manigraph._core import ManipulationGraph, Oracle
+from manigraph.envs.control import Motion
+from manigraph.envs.driver import FRAMES_PER_STEP, Driver
+from manigraph.envs.episodes import Episode, oracle_frame
+from manigraph.skills import PlannedSkill
+
+#: The goal is checked over the last part of a skill's motion: its success mode must be
+#: entered after this share of the motion. (Ending skills early on the first success verdict,
+#: as the papers' goal detectors do, cut the peg's slide short: the window verdicts during a
+#: motion are not reliable enough yet, see the notes of issue 5.)
+GOAL_WINDOW_SHARE = 0.7
+RETRY_FORCE = 1.0  # N per retry (METHODS §4)
+
+
+class Watch:
+    """One oracle environment fed a replay's frames; remembers what the oracle said."""
+
+    def __init__(self, graph: ManipulationGraph, config: dict | None = None) -> None:
+        cfg = {"advance": False, "termination": "goal"}
+        cfg.update(config or {})
+        self.oracle = Oracle(graph, 1, cfg)
+        self.oracle_graph = graph
+        self.n_skills = graph.skill_graph.num_skills
+        self.goal_seen = False
+        self.failures_seen = 0
+        self.last: dict | None = None
+        self.modes: list[int] = []
+        self.reached = False  # the current skill's success has been seen
+        self.goal_skill = graph.goal_skill
+        # The oracle's verdict on the task: the goal skill's success mode was the last mode
+        # entered (a failure entered afterwards takes it back).
+        self.goal_held = False
+
+    def set_skill(self, skill: int) -> None:
+        self.oracle.set_skill(0, skill)
+        self.reached = False
+
+    @property
+    def skill(self) -> int:
+        return self.oracle.skill(0)
+
+    def feed(self, frames: np.ndarray) -> dict:
+        out = self.oracle.step(frames.reshape(1, -1, frames.shape[-1]))
+        j = {k: v[0] for k, v in out.items()}
+        self.goal_seen |= bool(j["terms"][1] > 0)
+        self.failures_seen += int(j["failure"])
+        self.reached |= bool(j["success"])
+        if j["success"]:
+            self.goal_held = self.skill == self.goal_skill
+        elif j["failure"]:
+            self.goal_held = False
+        self.modes.append(int(j["mode"]))
+        self.last = j
+        return j
+
+    def belief(self) -> np.ndarray:
+        return self.last["belief"] if self.last is not None else np.zeros(self.oracle.num_modes)
+
+    def skill_onehot(self) -> np.ndarray:
+        v = np.zeros(self.n_skills)
+        v[self.skill] = 1.0
+        return v
+
+
+#: A recovery policy: observation -> action.
+Policy = Callable[[np.ndarray], np.ndarray]
+
+
+#: The recovery oracle's settings: as in the recovery environments.
+RECOVERY_ORACLE = {"termination": "skill_success", "advance": False, "skip_ahead": True}
+
+
+def recover(
+    episode: Episode, watch: Watch, skill: int, policy: Policy, max_steps: int
+) -> tuple[bool, int]:
+    """Lets ``policy`` act, as in a recovery environment, until the oracle sees the success of
+    ``skill`` or of a later skill; returns whether it did and the skill reached."""
+    rec = Oracle(watch.oracle_graph, 1, RECOVERY_ORACLE)
+    rec.reset(0, skill)
+    driver = Driver(episode)
+    n_modes, n_skills = rec.num_modes, watch.n_skills
+    onehot = np.eye(n_skills)[skill]
+    frames = episode.oracle_frames(max(0, episode.frames - FRAMES_PER_STEP))
+    obs = driver.observation(frames, np.full(n_modes, 1.0 / n_modes), onehot)
+    for _ in range(max_steps):
+        frames = driver.act(policy(obs))
+        watch.feed(frames)
+        j = rec.step(frames[None])
+        if j["terminated"][0]:
+            return True, int(j["skill"][0])
+        obs = driver.observation(frames, j["belief"][0], np.eye(n_skills)[int(j["skill"][0])])
+    return False, skill
+
+
+@dataclass
+class SkillRun:
+    skill: int
+    start_frame: int
+    end_frame: int
+    goal_detected: bool
+    attempts: int
+    recovered: bool = False
+
+
+@dataclass
+class ReplayResult:
+    success: bool  # ground truth
+    oracle_goal: bool  # the oracle's verdict: the goal skill's success mode held at the end
+    runs: list[SkillRun] = field(default_factory=list)
+    first_failure: int | None = None  # plan index where the first goal was not detected
+
+    @property
+    def failure_detected(self) -> bool:
+        return self.first_failure is not None
+
+
+class GraphReplay:
+    """Runs a plan in an episode.
+
+    ``goal_detection``: check each skill's goal, the oracle's success verdict over the last 30%
+    of its motion, and retry with +1 N up to ``max_retries`` times when it does not come; off,
+    skills run open loop. ``recovery``: a
+    policy that takes over, for at most ``recovery_steps`` steps, where a goal was not detected.
+    ``stop_at_failure`` ends the replay at the first undetected goal (a recovery environment
+    starts there). ``after_skill`` runs after each skill (the explorations of mode discovery).
+    """
+
+    def __init__(
+        self,
+        plan: list[PlannedSkill],
+        graph: ManipulationGraph | None = None,
+        *,
+        goal_detection: bool = True,
+        max_retries: int = 0,
+        recovery: Policy | None = None,
+        recovery_steps: int = 80,
+        stop_at_failure: bool = False,
+        after_skill: Callable[[Episode, int, PlannedSkill], None] | None = None,
+        oracle_config: dict | None = None,
+    ) -> None:
+        if graph is None and (goal_detection or recovery is not None):
+            raise ValueError("goal detection and recovery need a manipulation graph")
+        self.plan, self.graph = plan, graph
+        self.goal_detection, self.max_retries = goal_detection, max_retries
+        self.recovery, self.recovery_steps = recovery, recovery_steps
+        self.stop_at_failure, self.after_skill = stop_at_failure, after_skill
+        self.oracle_config = oracle_config
+
+    def run(self, episode: Episode) -> tuple[ReplayResult, Watch | None]:
+        watch = Watch(self.graph, self.oracle_config) if self.graph is not None else None
+        result = ReplayResult(False, False)
+        plan_index = {p.skill: i for i, p in enumerate(self.plan)}
+        i = 0
+        while i < len(self.plan):
+            ps = self.plan[i]
+            ctl = episode.controller
+            target = ps.target if i == 0 else ctl.pose + (ps.target - self.plan[i - 1].target)
+            if watch is not None:
+                watch.set_skill(ps.skill)
+            start_frame, attempts, reached = episode.frames, 0, False
+            force = np.zeros(3)
+            while True:
+                attempts += 1
+                reached = self._run_motion(episode, watch, ps, target, force)
+                if reached or not self.goal_detection or attempts > self.max_retries:
+                    break
+                force = force + np.array([0.0, 0.0, -RETRY_FORCE])
+            run = SkillRun(ps.skill, start_frame, episode.frames, reached, attempts)
+            if self.goal_detection and not reached:
+                if result.first_failure is None:
+                    result.first_failure = i
+                if self.stop_at_failure:
+                    result.runs.append(run)
+                    break
+                if self.recovery is not None:
+                    run.recovered, reached = recover(
+                        episode, watch, ps.skill, self.recovery, self.recovery_steps
+                    )
+                    run.end_frame = episode.frames
+                    if run.recovered:
+                        watch.set_skill(reached)
+                        watch.goal_held = reached == watch.goal_skill
+            result.runs.append(run)
+            if self.after_skill is not None:
+                self.after_skill(episode, i, ps)
+            # With skip_ahead the oracle may have recognised a skill further on: go on after it.
+            at = watch.skill if watch is not None and self.goal_detection else ps.skill
+            i = max(i, plan_index.get(at, i)) + 1
+        if watch is not None:
+            result.oracle_goal = watch.goal_held
+        result.success = bool(episode.recording().success)
+        return result, watch
+
+    def _run_motion(self, episode, watch, ps, target, force) -> bool:
+        motion = Motion(f"skill_{ps.skill}", target, ps.duration, ps.grip, force)
+        if watch is None:
+            episode.run(motion)
+            return False
+        check_from = int(GOAL_WINDOW_SHARE * motion.frames)
+        count = [0]
+
+        def goal(frame) -> bool:
+            count[0] += 1
+            watch.feed(oracle_frame(frame)[None, :])
+            if count[0] == check_from:
+                watch.reached = False  # only a success seen from here on counts
+            return False
+
+        episode.run(motion, goal)
+        return self.goal_detection and watch.reached

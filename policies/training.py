@@ -1,0 +1,231 @@
+"""stable-baselines3 training of recovery policies on the oracle environments.
+
+Hyperparameters come from one TOML file per algorithm (``configs/rl/ppo.toml``,
+``configs/rl/sac.toml``), keyed by environment id, validated here: an unknown key, a wrong type
+or an out-of-range value raises :class:`TrainingConfigError` naming it. A run folder holds the
+model (``model.zip``), periodic checkpoints, TensorBoard logs (when ``tensorboard`` is
+installed) and ``progress.json``; training again into the same folder resumes from the model.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from importlib.resources import files
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from manigraph.envs.tasks import TaskConfig
+
+ALGOS = ("ppo", "sac")
+
+_COMMON = {"n_envs": int, "learning_rate": float, "gamma": float, "batch_size": int}
+_KEYS: dict[str, dict[str, type]] = {
+    "ppo": {
+        **_COMMON,
+        "n_steps": int,
+        "n_epochs": int,
+        "gae_lambda": float,
+        "ent_coef": float,
+        "clip_range": float,
+        "net_arch": list,
+        "log_std_init": float,
+    },
+    "sac": {
+        **_COMMON,
+        "buffer_size": int,
+        "learning_starts": int,
+        "tau": float,
+        "train_freq": int,
+        "gradient_steps": int,
+        "net_arch": list,
+    },
+}
+_POSITIVE = {"n_envs", "learning_rate", "batch_size", "n_steps", "n_epochs", "buffer_size", "tau"}
+_UNIT = {"gamma", "gae_lambda", "tau"}
+
+
+class TrainingConfigError(ValueError):
+    """A training configuration that cannot be used; the message names the key."""
+
+
+def config_path(algo: str) -> Path:
+    return Path(str(files("manigraph.configs") / "rl" / f"{algo}.toml"))
+
+
+def load_algo_config(algo: str, env_id: str, path: str | Path | None = None) -> dict[str, Any]:
+    """The validated hyperparameters of ``algo`` for ``env_id``."""
+    if algo not in ALGOS:
+        raise TrainingConfigError(f"unknown algorithm {algo!r}; known: {list(ALGOS)}")
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover
+        import tomli as tomllib
+    path = Path(path) if path is not None else config_path(algo)
+    try:
+        table = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as e:
+        raise TrainingConfigError(f"{path}: cannot be read ({e})") from None
+    if env_id not in table:
+        raise TrainingConfigError(f"{path}: no section for {env_id!r}; it has {sorted(table)}")
+    cfg = dict(table[env_id])
+    known = _KEYS[algo]
+    bad = sorted(set(cfg) - set(known))
+    if bad:
+        raise TrainingConfigError(
+            f"{path} [{env_id}]: unknown key(s) {bad}; allowed for {algo}: {sorted(known)}"
+        )
+    for k, v in cfg.items():
+        t = known[k]
+        ok = isinstance(v, t) or (t is float and isinstance(v, int) and not isinstance(v, bool))
+        if not ok or isinstance(v, bool):
+            raise TrainingConfigError(f"{path} [{env_id}]: {k} = {v!r} must be {t.__name__}")
+        if k in _POSITIVE and not v > 0:
+            raise TrainingConfigError(f"{path} [{env_id}]: {k} = {v} must be > 0")
+        if k in _UNIT and not 0 < v <= 1:
+            raise TrainingConfigError(f"{path} [{env_id}]: {k} = {v} must be in (0, 1]")
+        if k == "net_arch" and not (v and all(isinstance(x, int) and x > 0 for x in v)):
+            raise TrainingConfigError(f"{path} [{env_id}]: net_arch must list positive ints")
+    return cfg
+
+
+def make_vec_env(task: TaskConfig, graph: str | Path, n_envs: int, seed: int, kind="recovery"):
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from manigraph.envs.registration import RECOVERY_STEPS, TASK_STEPS, env_id
+    from manigraph.envs.vector import OracleVecEnv
+
+    def make():
+        kwargs = {"kind": kind, "graph": str(graph)}
+        if task.task == "peg":
+            kwargs.update(groove=task.groove, clearance=task.clearance)
+        return gym.make(env_id(task.task, kind), **kwargs).unwrapped
+
+    steps = RECOVERY_STEPS if kind == "recovery" else TASK_STEPS
+    venv = OracleVecEnv([make] * n_envs, max_episode_steps=steps)
+    venv.seed(seed)
+    return VecMonitor(venv)
+
+
+class _Progress:
+    """A callback printing progress and keeping episode statistics (SB3's ``BaseCallback``)."""
+
+    def __new__(cls, total: int, log: Path, show: bool):
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        class Progress(BaseCallback):
+            def _on_training_start(self) -> None:
+                self.t0, self.last, self.successes, self.rows = time.perf_counter(), 0, [], []
+
+            def _on_step(self) -> bool:
+                for info in self.locals.get("infos", []):
+                    if "episode" in info:
+                        self.successes.append(bool(info.get("is_success", False)))
+                n = self.num_timesteps
+                if n - self.last >= 1000:
+                    self.last = n
+                    rate = float(np.mean(self.successes[-50:])) if self.successes else 0.0
+                    row = {
+                        "timesteps": n,
+                        "episodes": len(self.successes),
+                        "recent_success_rate": rate,
+                        "seconds": time.perf_counter() - self.t0,
+                    }
+                    self.rows.append(row)
+                    if show:
+                        print(
+                            f"\r  training {n}/{total} steps, {row['episodes']} episodes, "
+                            f"oracle success (last 50) {rate:.0%}, {row['seconds']:.0f} s",
+                            end="",
+                            file=sys.stderr,
+                            flush=True,
+                        )
+                return True
+
+            def _on_training_end(self) -> None:
+                self.last = -(10**9)
+                self._on_step()  # the final row
+                if show:
+                    print(file=sys.stderr)
+                log.write_text(json.dumps(self.rows, indent=2) + "\n")
+
+        return Progress()
+
+
+def train(
+    task: TaskConfig,
+    graph: str | Path,
+    out: str | Path,
+    total_timesteps: int,
+    algo: str = "ppo",
+    seed: int = 0,
+    config: str | Path | None = None,
+    show: bool = True,
+):
+    """Trains (or resumes) a recovery policy; returns the model."""
+    from stable_baselines3 import PPO, SAC
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+
+    from manigraph.envs.registration import env_id
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    eid = env_id(task.task, "recovery")
+    cfg = load_algo_config(algo, eid, config)
+    n_envs = cfg.pop("n_envs")
+    net_arch = cfg.pop("net_arch")
+    policy_kwargs: dict[str, Any] = {"net_arch": net_arch}
+    if "log_std_init" in cfg:
+        policy_kwargs["log_std_init"] = cfg.pop("log_std_init")
+    env = make_vec_env(task, graph, n_envs, seed)
+    cls = {"ppo": PPO, "sac": SAC}[algo]
+    try:
+        import tensorboard  # noqa: F401
+
+        tb = str(out / "tensorboard")
+    except ImportError:
+        tb = None
+    model_path = out / "model.zip"
+    if model_path.exists():
+        model = cls.load(model_path, env=env, device="cpu")
+        remaining = total_timesteps - model.num_timesteps
+    else:
+        model = cls(
+            "MlpPolicy",
+            env,
+            seed=seed,
+            device="cpu",
+            tensorboard_log=tb,
+            policy_kwargs=policy_kwargs,
+            verbose=0,
+            **cfg,
+        )
+        remaining = total_timesteps
+    if remaining > 0:
+        checkpoints = CheckpointCallback(
+            max(1000 // n_envs, 1), str(out / "checkpoints"), name_prefix=algo
+        )
+        progress = _Progress(total_timesteps, out / "progress.json", show)
+        model.learn(
+            remaining,
+            callback=CallbackList([checkpoints, progress]),
+            reset_num_timesteps=not model_path.exists(),
+        )
+        from manigraph.io import atomic_path
+
+        with atomic_path(model_path) as tmp:
+            model.save(tmp)
+    env.close()
+    return model
+
+
+def load_policy(path: str | Path, algo: str = "ppo"):
+    """A trained model as a policy function ``obs -> action`` (deterministic)."""
+    from stable_baselines3 import PPO, SAC
+
+    model = {"ppo": PPO, "sac": SAC}[algo].load(Path(path), device="cpu")
+    return lambda obs: model.predict(obs, deterministic=True)[0]

@@ -1,0 +1,716 @@
+//! The oracle: a learned manipulation graph, online BOCPD and the mode detector as the reward and
+//! termination of reinforcement-learning environments (manigraph's step beyond 000 §V).
+//!
+//! It reads only what a real robot has, the raw frames of [`features`] (wrist F/T and electrodes),
+//! and what was learned: the graph's skills, their success and failure modes and the mode detector.
+//! Per environment it keeps the online changepoint detector, a window of contact descriptors, the
+//! current skill (its graph position) and the belief over modes. One call consumes a batch of
+//! frames for many environments.
+//!
+//! # Judging modes
+//! Every frame, the window's mode features are classified. A mode counts as *entered* once the
+//! verdict has named it for `confirm` consecutive frames (a sliding contact flickers). A declared
+//! changepoint trims the window to the frames after it, so a judgement never mixes two contact
+//! states; it waits until the window has refilled.
+//!
+//! # Reward (weights in [`RewardWeights`], all configurable)
+//! - `success`: the success mode of the current skill is entered (with `skip_ahead`, also that of
+//!   a skill further along the graph, which the oracle then moves to; with `advance` it goes on
+//!   to the most probable next skill);
+//! - `goal`: that skill is the graph's goal skill;
+//! - `progress`: times the decrease of the graph distance to the goal when the oracle advances;
+//! - `failure`: another known mode is entered (a failure mode of this skill, or another skill's
+//!   success mode: the contact state is not the one this skill should reach);
+//! - `novel`: the signals resemble no known mode (entered like a mode);
+//! - `force`: per newton of wrist force above `force_limit` (mean over the call's frames);
+//! - `time`: once per call (per environment step).
+
+pub mod features;
+
+use serde::{Deserialize, Serialize};
+
+use crate::bocpd::{Bocpd, BocpdOptions, NormalGammaModel, NormalGammaPrior};
+use crate::error::{Error, Result};
+use crate::graph::ManipulationGraph;
+
+use features::{DESCRIPTOR_DIM, FEATURE_DIM, FRAME_DIM, Window, check_frames, descriptor};
+
+/// Reward weights; see the module documentation for when each is paid.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RewardWeights {
+    pub success: f64,
+    pub goal: f64,
+    pub progress: f64,
+    pub failure: f64,
+    pub novel: f64,
+    pub force: f64,
+    pub time: f64,
+}
+
+impl Default for RewardWeights {
+    fn default() -> Self {
+        Self {
+            success: 5.0,
+            goal: 10.0,
+            progress: 1.0,
+            failure: -1.0,
+            novel: -0.5,
+            force: -0.05,
+            time: -0.01,
+        }
+    }
+}
+
+/// When an episode ends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Termination {
+    /// When the skill the episode started at reaches its success mode (recovery episodes).
+    SkillSuccess,
+    /// When the goal skill reaches its success mode (whole-task episodes).
+    Goal,
+}
+
+/// The oracle's settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OracleConfig {
+    /// Frames of the window whose statistics are classified (must match mode discovery's).
+    pub window: usize,
+    /// Consecutive frames a verdict must hold before a mode counts as entered.
+    pub confirm: usize,
+    /// A verdict counts only when the mode's posterior is at least this (below it, the frame
+    /// counts as an unsure one, like a novel one).
+    pub min_confidence: f64,
+    /// Constant hazard of the online changepoint detector.
+    pub hazard: f64,
+    /// Wrist force (N) above which the `force` term is paid.
+    pub force_limit: f64,
+    pub termination: Termination,
+    /// On success, move to the most probable next skill of the graph.
+    pub advance: bool,
+    /// Also count the success mode of a skill further along the graph as success (and jump
+    /// there). Off by default: a state that looks like a later skill's success can also be a
+    /// state no skill was explored in.
+    pub skip_ahead: bool,
+    pub weights: RewardWeights,
+}
+
+impl Default for OracleConfig {
+    fn default() -> Self {
+        Self {
+            window: 20,
+            confirm: 5,
+            min_confidence: 0.6,
+            hazard: 1.0 / 250.0,
+            force_limit: 25.0,
+            termination: Termination::Goal,
+            advance: true,
+            skip_ahead: false,
+            weights: RewardWeights::default(),
+        }
+    }
+}
+
+impl OracleConfig {
+    pub fn validate(&self) -> Result<()> {
+        if self.window < 2 {
+            return Err(Error::invalid("window", self.window, "must be >= 2 frames"));
+        }
+        if self.confirm == 0 || self.confirm > self.window {
+            return Err(Error::invalid(
+                "confirm",
+                self.confirm,
+                format!("must be in 1..={} (the window)", self.window),
+            ));
+        }
+        if !(self.hazard > 0.0 && self.hazard < 1.0) {
+            return Err(Error::invalid("hazard", self.hazard, "must lie in (0, 1)"));
+        }
+        if !(0.0..=1.0).contains(&self.min_confidence) {
+            return Err(Error::invalid(
+                "min_confidence",
+                self.min_confidence,
+                "must lie in [0, 1]",
+            ));
+        }
+        if !(self.force_limit.is_finite() && self.force_limit > 0.0) {
+            return Err(Error::invalid(
+                "force_limit",
+                self.force_limit,
+                "must be finite and > 0",
+            ));
+        }
+        let w = &self.weights;
+        for (name, v) in [
+            ("weights.success", w.success),
+            ("weights.goal", w.goal),
+            ("weights.progress", w.progress),
+            ("weights.failure", w.failure),
+            ("weights.novel", w.novel),
+            ("weights.force", w.force),
+            ("weights.time", w.time),
+        ] {
+            if !v.is_finite() {
+                return Err(Error::invalid(name, v, "must be finite"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The reward of one call, term by term (their sum is the reward).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RewardTerms {
+    pub success: f64,
+    pub goal: f64,
+    pub progress: f64,
+    pub failure: f64,
+    pub novel: f64,
+    pub force: f64,
+    pub time: f64,
+}
+
+impl RewardTerms {
+    pub const NAMES: [&'static str; 7] = [
+        "success", "goal", "progress", "failure", "novel", "force", "time",
+    ];
+
+    pub fn total(&self) -> f64 {
+        self.as_array().iter().sum()
+    }
+
+    pub fn as_array(&self) -> [f64; 7] {
+        [
+            self.success,
+            self.goal,
+            self.progress,
+            self.failure,
+            self.novel,
+            self.force,
+            self.time,
+        ]
+    }
+}
+
+/// What the oracle says about one environment after a call.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Judgement {
+    pub terms: RewardTerms,
+    pub terminated: bool,
+    /// The largest changepoint probability among the call's frames.
+    pub changepoint_probability: f64,
+    /// Whether a changepoint was declared during the call.
+    pub changepoint: bool,
+    /// The mode the last verdict named (None: novel, or the window is not full yet).
+    pub mode: Option<usize>,
+    pub confidence: f64,
+    pub novel: bool,
+    /// The current skill's success mode was entered during the call.
+    pub success: bool,
+    /// A mode other than the current skill's success mode was entered during the call.
+    pub failure: bool,
+    /// The skill the environment is at after the call (its graph position).
+    pub skill: usize,
+    pub distance_to_goal: Option<usize>,
+    /// Posterior over modes of the last full window (uniform before).
+    pub belief: Vec<f64>,
+}
+
+impl Judgement {
+    pub fn reward(&self) -> f64 {
+        self.terms.total()
+    }
+}
+
+/// Per-environment state.
+#[derive(Debug, Clone)]
+struct Tracker {
+    bocpd: Bocpd<NormalGammaModel>,
+    window: Window,
+    skill: usize,
+    /// The verdict of the previous frame and for how many frames it has held.
+    streak: (Option<Option<usize>>, usize),
+    /// The mode (or novelty, as None) last entered.
+    entered: Option<Option<usize>>,
+    belief: Vec<f64>,
+    last: (Option<usize>, f64, bool),
+    done: bool,
+}
+
+/// The batched oracle over one manipulation graph.
+#[derive(Debug, Clone)]
+pub struct Oracle {
+    graph: ManipulationGraph,
+    config: OracleConfig,
+    /// Descriptor scales for the changepoint detector: the modes' pooled spread.
+    scale: [f64; DESCRIPTOR_DIM],
+    distance: Vec<Option<usize>>,
+    /// `reach[a][b]`: skill transitions from a to b (None: unreachable).
+    reach: Vec<Vec<Option<usize>>>,
+    envs: Vec<Tracker>,
+}
+
+/// Breadth-first skill transitions from every skill to every other.
+fn reachability(graph: &ManipulationGraph) -> Vec<Vec<Option<usize>>> {
+    let n = graph.skills.num_skills();
+    (0..n)
+        .map(|from| {
+            let mut dist = vec![None; n];
+            dist[from] = Some(0);
+            let mut queue = std::collections::VecDeque::from([from]);
+            while let Some(s) = queue.pop_front() {
+                for e in graph.skills.edges.iter().filter(|e| e.from == s) {
+                    if dist[e.to].is_none() {
+                        dist[e.to] = dist[s].map(|d| d + 1);
+                        queue.push_back(e.to);
+                    }
+                }
+            }
+            dist
+        })
+        .collect()
+}
+
+impl Oracle {
+    pub fn new(graph: ManipulationGraph, config: OracleConfig, num_envs: usize) -> Result<Self> {
+        config.validate()?;
+        if num_envs == 0 {
+            return Err(Error::invalid("num_envs", 0, "must be >= 1"));
+        }
+        if graph.detector.dim != FEATURE_DIM {
+            return Err(Error::Config {
+                name: "graph".into(),
+                reason: format!(
+                    "its mode detector reads {} features, the oracle's window features are {}: \
+                     learn the graph with manigraph's exploration features (manigraph.window_features)",
+                    graph.detector.dim, FEATURE_DIM
+                ),
+            });
+        }
+        let mut scale = [0.0; DESCRIPTOR_DIM];
+        let k = graph.detector.models.len() as f64;
+        for (j, s) in scale.iter_mut().enumerate() {
+            let pooled = graph
+                .detector
+                .models
+                .iter()
+                .map(|m| m.variance[j])
+                .sum::<f64>()
+                / k;
+            *s = pooled.sqrt().max(1e-9);
+        }
+        let n = graph.skills.num_skills();
+        let distance = (0..n)
+            .map(|s| graph.distance_to_goal(s))
+            .collect::<Result<Vec<_>>>()?;
+        let reach = reachability(&graph);
+        let mut oracle = Self {
+            graph,
+            config,
+            scale,
+            distance,
+            reach,
+            envs: Vec::new(),
+        };
+        let start = oracle.graph.skills.start_skill();
+        oracle.envs = (0..num_envs)
+            .map(|_| oracle.tracker(start))
+            .collect::<Result<_>>()?;
+        Ok(oracle)
+    }
+
+    fn tracker(&self, skill: usize) -> Result<Tracker> {
+        let options = BocpdOptions {
+            hazard: self.config.hazard,
+            max_run_lengths: Some(64),
+            ..BocpdOptions::default()
+        };
+        let prior = NormalGammaPrior::new(
+            vec![0.0; DESCRIPTOR_DIM],
+            0.1,
+            3.0,
+            vec![0.5; DESCRIPTOR_DIM],
+        )?;
+        let k = self.graph.modes.len();
+        Ok(Tracker {
+            bocpd: Bocpd::new(NormalGammaModel::new(prior), options)?,
+            window: Window::new(self.config.window)?,
+            skill,
+            streak: (None, 0),
+            entered: None,
+            belief: vec![1.0 / k.max(1) as f64; k],
+            last: (None, 0.0, false),
+            done: false,
+        })
+    }
+
+    pub fn graph(&self) -> &ManipulationGraph {
+        &self.graph
+    }
+    pub fn config(&self) -> &OracleConfig {
+        &self.config
+    }
+    pub fn num_envs(&self) -> usize {
+        self.envs.len()
+    }
+
+    fn check_env(&self, env: usize) -> Result<()> {
+        if env >= self.envs.len() {
+            return Err(Error::invalid(
+                "env",
+                env,
+                format!("the oracle tracks environments 0..{}", self.envs.len()),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Starts a new episode of `env` at `skill` (None: the graph's start skill).
+    pub fn reset(&mut self, env: usize, skill: Option<usize>) -> Result<()> {
+        self.check_env(env)?;
+        let skill = match skill {
+            Some(s) => {
+                self.graph.skills.check_skill(s)?;
+                s
+            }
+            None => self.graph.skills.start_skill(),
+        };
+        self.envs[env] = self.tracker(skill)?;
+        Ok(())
+    }
+
+    /// Moves `env` to `skill` without resetting its signals (a controller that moved on).
+    pub fn set_skill(&mut self, env: usize, skill: usize) -> Result<()> {
+        self.check_env(env)?;
+        self.graph.skills.check_skill(skill)?;
+        let t = &mut self.envs[env];
+        t.skill = skill;
+        t.entered = None;
+        t.streak = (None, 0);
+        Ok(())
+    }
+
+    pub fn skill(&self, env: usize) -> Result<usize> {
+        self.check_env(env)?;
+        Ok(self.envs[env].skill)
+    }
+
+    /// Consumes `frames_per_env` raw frames for every environment (row-major
+    /// `num_envs x frames_per_env x FRAME_DIM`) and judges each environment.
+    pub fn step(&mut self, frames: &[f64], frames_per_env: usize) -> Result<Vec<Judgement>> {
+        let n = self.envs.len();
+        if frames_per_env == 0 {
+            return Err(Error::invalid("frames_per_env", 0, "must be >= 1"));
+        }
+        let rows = check_frames("frames", frames)?;
+        if rows != n * frames_per_env {
+            return Err(Error::shape(
+                "frames",
+                format!("{n} environments x {frames_per_env} frames x {FRAME_DIM} values"),
+                format!("{rows} frames"),
+            ));
+        }
+        let per_env = frames_per_env * FRAME_DIM;
+        (0..n)
+            .map(|e| self.step_env(e, &frames[e * per_env..(e + 1) * per_env]))
+            .collect()
+    }
+
+    fn step_env(&mut self, env: usize, frames: &[f64]) -> Result<Judgement> {
+        let cfg = self.config.clone();
+        let w = cfg.weights;
+        let goal_skill = self.graph.goal_skill;
+        let mut terms = RewardTerms::default();
+        let (mut success, mut failure, mut changepoint) = (false, false, false);
+        let mut cp_max: f64 = 0.0;
+        let mut force_excess = 0.0;
+        let n_frames = frames.len() / FRAME_DIM;
+        let mut terminated = self.envs[env].done;
+        for frame in frames.chunks_exact(FRAME_DIM) {
+            let d = descriptor(frame);
+            let force = (frame[0] * frame[0] + frame[1] * frame[1] + frame[2] * frame[2]).sqrt();
+            force_excess += (force - cfg.force_limit).max(0.0);
+            let mut scaled = [0.0; DESCRIPTOR_DIM];
+            for j in 0..DESCRIPTOR_DIM {
+                scaled[j] = d[j] / self.scale[j];
+            }
+            let t = &mut self.envs[env];
+            let step = t.bocpd.update(&scaled)?;
+            cp_max = cp_max.max(step.changepoint_probability);
+            t.window.push(d);
+            if let Some(c) = step.changepoint {
+                changepoint = true;
+                // Keep only the frames of the new segment (c .. now).
+                let keep = t.bocpd.time().saturating_sub(c);
+                t.window.keep_last(keep);
+                t.streak = (None, 0);
+            }
+            if terminated || !t.window.is_full() {
+                continue;
+            }
+            let x = t.window.features().expect("window is full");
+            let verdict = self.graph.detector.classify(&x)?;
+            let t = &mut self.envs[env];
+            t.belief = self.graph.detector.posterior(&x);
+            t.last = (verdict.mode, verdict.confidence, verdict.novel);
+            // An unsure verdict counts like a novel one: neither success nor a known failure.
+            let sure = verdict.confidence >= cfg.min_confidence;
+            let key = Some(verdict.mode.filter(|_| sure));
+            t.streak = if t.streak.0 == key {
+                (key, t.streak.1 + 1)
+            } else {
+                (key, 1)
+            };
+            if t.streak.1 != cfg.confirm || t.entered == key {
+                continue;
+            }
+            t.entered = key;
+            let skill = t.skill;
+            // The mode is a success when it is the success mode of this skill or of one further
+            // along the graph (a recovery may skip ahead, e.g. drop straight into the hole).
+            let reached = key.flatten().and_then(|m| {
+                (0..self.graph.skills.num_skills())
+                    .filter(|&s| self.graph.success_mode[s] == Some(m))
+                    .filter(|&s| s == skill || cfg.skip_ahead)
+                    .filter_map(|s| self.reach[skill][s].map(|d| (d, s)))
+                    .min()
+            });
+            match key.flatten() {
+                Some(_) if reached.is_some() => {
+                    let (_, at) = reached.expect("checked");
+                    success = true;
+                    terms.success += w.success;
+                    if let (Some(b), Some(a)) = (self.distance[skill], self.distance[at])
+                        && a < b
+                    {
+                        terms.progress += w.progress * (b - a) as f64;
+                    }
+                    if at == goal_skill {
+                        terms.goal += w.goal;
+                        if cfg.termination == Termination::Goal {
+                            terminated = true;
+                        }
+                    }
+                    if cfg.termination == Termination::SkillSuccess {
+                        terminated = true;
+                    }
+                    let mut now = at;
+                    if cfg.advance && !terminated {
+                        // Move on to the most probable next skill after the one reached.
+                        let next = self
+                            .graph
+                            .next_skills(at)?
+                            .into_iter()
+                            .max_by(|a, b| a.1.total_cmp(&b.1).then(b.0.cmp(&a.0)));
+                        if let Some((next, _)) = next {
+                            if let (Some(b), Some(a)) = (self.distance[at], self.distance[next])
+                                && a < b
+                            {
+                                terms.progress += w.progress * (b - a) as f64;
+                            }
+                            now = next;
+                        }
+                    }
+                    let t = &mut self.envs[env];
+                    if now != skill {
+                        t.skill = now;
+                        t.entered = None;
+                        t.streak = (None, 0);
+                    }
+                }
+                Some(_) => {
+                    failure = true;
+                    terms.failure += w.failure;
+                }
+                None => terms.novel += w.novel,
+            }
+        }
+        terms.force = w.force * force_excess / n_frames.max(1) as f64;
+        terms.time = w.time;
+        let t = &mut self.envs[env];
+        if t.done {
+            terms = RewardTerms::default();
+        }
+        t.done = terminated;
+        Ok(Judgement {
+            terms,
+            terminated,
+            changepoint_probability: cp_max,
+            changepoint,
+            mode: t.last.0,
+            confidence: t.last.1,
+            novel: t.last.2,
+            success,
+            failure,
+            skill: t.skill,
+            distance_to_goal: self.distance[t.skill],
+            belief: t.belief.clone(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::features::{ELECTRODES_PER_FINGER, FINGERS, FT_DIM, window_features};
+    use super::*;
+    use crate::graph::{
+        Exploration, ModeOptions, Segment, SkillGraph, SkillGraphOptions, discover_modes,
+    };
+    use crate::rng::SplitMix64;
+
+    /// A raw frame of a contact state `level` (0: free, 1: light contact, 2: pressed hard).
+    fn frame(level: f64, rng: &mut SplitMix64) -> Vec<f64> {
+        let mut f = vec![0.0; FRAME_DIM];
+        f[2] = -4.0 * level + 0.1 * (rng.next_f64() - 0.5);
+        for k in 0..FINGERS * ELECTRODES_PER_FINGER {
+            f[FT_DIM + k] = 20.0 * level + (rng.next_f64() - 0.5);
+        }
+        f[FRAME_DIM - 1] = 0.1 - 0.01 * level;
+        f
+    }
+
+    /// Two skills (reach -> contact, press -> pressed); pressing perturbed stays in light
+    /// contact (skill 1's failure mode is skill 0's success mode, as a slip would be).
+    fn graph() -> ManipulationGraph {
+        let mut segs = Vec::new();
+        for demo in 0..6 {
+            for (i, z) in [0.1, 0.0].iter().enumerate() {
+                segs.push(Segment {
+                    demo,
+                    start: i * 10,
+                    end: i * 10 + 10,
+                    final_pose: [0.0, 0.0, *z + 0.001 * demo as f64, 0.0, 0.0, 0.0],
+                    target_pose: None,
+                    target_force: None,
+                    target_grip: None,
+                });
+            }
+        }
+        let skills = SkillGraph::build(
+            &segs,
+            &SkillGraphOptions {
+                n_skills: Some(2),
+                ..SkillGraphOptions::default()
+            },
+        )
+        .unwrap();
+        let s_reach = skills.assignments[0].unwrap();
+        let s_press = skills.assignments[1].unwrap();
+        let mut rng = SplitMix64::new(1);
+        let mut feats = Vec::new();
+        let mut ex = Vec::new();
+        for (skill, level, nominal) in [
+            (s_reach, 1.0, true),
+            (s_press, 2.0, true),
+            (s_press, 1.0, false),
+            (s_reach, 0.0, false),
+        ] {
+            for _ in 0..8 {
+                let frames: Vec<f64> = (0..40).flat_map(|_| frame(level, &mut rng)).collect();
+                let f = window_features(&frames, 20, 20).unwrap();
+                for row in f.chunks(FEATURE_DIM) {
+                    feats.extend_from_slice(row);
+                    ex.push(Exploration { skill, nominal });
+                }
+            }
+        }
+        let modes = discover_modes(&feats, FEATURE_DIM, &ex, 2, &ModeOptions::default()).unwrap();
+        ManipulationGraph::new(skills, modes, &feats, FEATURE_DIM).unwrap()
+    }
+
+    fn batch(levels: &[f64], frames: usize, rng: &mut SplitMix64) -> Vec<f64> {
+        levels
+            .iter()
+            .flat_map(|l| (0..frames).flat_map(|_| frame(*l, rng)).collect::<Vec<_>>())
+            .collect()
+    }
+
+    #[test]
+    fn pays_success_advances_and_terminates_at_the_goal() {
+        let g = graph();
+        let start = g.skills.start_skill();
+        let goal = g.goal_skill;
+        assert_ne!(start, goal);
+        let mut o = Oracle::new(g, OracleConfig::default(), 2).unwrap();
+        let mut rng = SplitMix64::new(7);
+        // env 0 reaches contact then presses; env 1 stays in light contact.
+        let mut total = [0.0, 0.0];
+        let mut skill0 = Vec::new();
+        for step in 0..30 {
+            let l0 = if step < 10 { 1.0 } else { 2.0 };
+            let j = o.step(&batch(&[l0, 1.0], 5, &mut rng), 5).unwrap();
+            total[0] += j[0].reward();
+            total[1] += j[1].reward();
+            skill0.push(j[0].skill);
+            if j[0].terminated {
+                assert!(j[0].terms.goal > 0.0 && j[0].success);
+                break;
+            }
+            assert!(!j[1].terminated);
+        }
+        assert_eq!(skill0[0], start);
+        assert!(skill0.contains(&goal));
+        assert!(o.envs[0].done, "env 0 should have reached the goal");
+        assert!(total[0] > total[1]);
+        // env 1 advanced to the press skill, where light contact is a failure.
+        assert_eq!(o.skill(1).unwrap(), goal);
+    }
+
+    #[test]
+    fn recovery_terminates_on_the_skill_success() {
+        let g = graph();
+        let goal = g.goal_skill;
+        let config = OracleConfig {
+            termination: Termination::SkillSuccess,
+            ..OracleConfig::default()
+        };
+        let mut o = Oracle::new(g, config, 1).unwrap();
+        o.reset(0, Some(goal)).unwrap();
+        let mut rng = SplitMix64::new(9);
+        let mut saw_failure = false;
+        for _ in 0..10 {
+            let j = o.step(&batch(&[1.0], 5, &mut rng), 5).unwrap().remove(0);
+            saw_failure |= j.failure;
+            assert!(!j.terminated);
+        }
+        assert!(
+            saw_failure,
+            "light contact is the press skill's failure mode"
+        );
+        let mut end = None;
+        for k in 0..20 {
+            let j = o.step(&batch(&[2.0], 5, &mut rng), 5).unwrap().remove(0);
+            if j.terminated {
+                end = Some(k);
+                assert!(j.success && j.terms.success > 0.0);
+                break;
+            }
+        }
+        assert!(end.is_some());
+    }
+
+    #[test]
+    fn bad_input_is_a_typed_error() {
+        let g = graph();
+        let mut o = Oracle::new(g.clone(), OracleConfig::default(), 2).unwrap();
+        assert!(matches!(
+            o.step(&[0.0; FRAME_DIM], 1),
+            Err(Error::Shape { .. })
+        ));
+        let mut f = vec![0.0; 2 * FRAME_DIM];
+        f[3] = f64::NAN;
+        assert!(matches!(o.step(&f, 1), Err(Error::NonFinite { .. })));
+        assert!(matches!(
+            o.reset(5, None),
+            Err(Error::InvalidParameter { .. })
+        ));
+        assert!(o.reset(0, Some(99)).is_err());
+        let bad = OracleConfig {
+            confirm: 0,
+            ..OracleConfig::default()
+        };
+        assert!(Oracle::new(g, bad, 1).is_err());
+    }
+}

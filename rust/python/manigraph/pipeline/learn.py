@@ -1,0 +1,192 @@
+"""The learning steps of the pipeline on simulated data (METHODS §1-§5).
+
+Ground truth (events, contact states) is collected alongside, but only for evaluation: no
+learning step reads it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from manigraph._core import ManipulationGraph, SkillGraph, window_features
+from manigraph.envs import failures
+from manigraph.envs.episodes import Episode, Recording, demonstrate
+from manigraph.envs.exploration import explore
+from manigraph.envs.tasks import NOMINAL, TaskConfig
+from manigraph.progress import progress
+from manigraph.segmentation import SegmentationConfig, segment
+from manigraph.skills import PlannedSkill, SegmentTable, learn_skill_graph, segment_table
+
+#: Window and stride (frames) of the mode features; the oracle judges windows of the same size.
+MODE_WINDOW = 20
+MODE_STRIDE = 10
+
+
+def record_demonstrations(
+    config: TaskConfig, n: int, seed: int, show: bool = True
+) -> list[Recording]:
+    """``n`` seeded scripted demonstrations (seeds ``seed .. seed + n - 1``)."""
+    return [
+        demonstrate(config, seed + i) for i in progress(range(n), "demonstrations", enabled=show)
+    ]
+
+
+def segment_recordings(
+    recordings: list[Recording], config: SegmentationConfig, show: bool = True
+) -> list[np.ndarray]:
+    """Joint BOCPD changepoints of each recording."""
+    return [
+        segment(r.signals(), config).changepoints
+        for r in progress(recordings, "segmentation", enabled=show)
+    ]
+
+
+def skill_graph_from(
+    recordings: list[Recording], changepoints: list[np.ndarray], task: str, seed: int = 0
+) -> tuple[SkillGraph, SegmentTable]:
+    table = segment_table(
+        [r.pose for r in recordings],
+        [r.actions for r in recordings],
+        [r.ft for r in recordings],
+        changepoints,
+    )
+    return learn_skill_graph(table, task, seed=seed), table
+
+
+@dataclass
+class ExplorationSet:
+    """Mode features of the explorations after each replayed skill, one row per window of
+    ``MODE_WINDOW`` frames (what the oracle judges online)."""
+
+    features: np.ndarray  # (N, FEATURE_DIM)
+    skill: np.ndarray  # (N,) the skill the exploration followed
+    nominal: np.ndarray  # (N,) bool: the execution was not perturbed
+    execution: np.ndarray  # (N,) which execution
+    exploration: np.ndarray  # (N,) which exploration (one per skill of each execution)
+    state: list[str]  # ground-truth contact state at the exploration's start (evaluation only)
+
+    def per_exploration(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """One row per exploration (the mean of its windows): features, skill, nominal, and
+        the exploration index of every window into those rows."""
+        ids, index = np.unique(self.exploration, return_inverse=True)
+        feats = np.stack([self.features[index == i].mean(axis=0) for i in range(len(ids))])
+        first = np.array([np.flatnonzero(index == i)[0] for i in range(len(ids))])
+        return feats, self.skill[first], self.nominal[first], index
+
+    def subset(self, mask: np.ndarray) -> ExplorationSet:
+        return ExplorationSet(
+            self.features[mask],
+            self.skill[mask],
+            self.nominal[mask],
+            self.execution[mask],
+            self.exploration[mask],
+            [s for s, m in zip(self.state, mask, strict=True) if m],
+        )
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        return {
+            "features": self.features,
+            "skill": self.skill,
+            "nominal": self.nominal,
+            "execution": self.execution,
+            "exploration": self.exploration,
+            "state": np.array(self.state, dtype=str),
+        }
+
+    @classmethod
+    def from_arrays(cls, a) -> ExplorationSet:
+        return cls(
+            np.asarray(a["features"]),
+            np.asarray(a["skill"]),
+            np.asarray(a["nominal"]).astype(bool),
+            np.asarray(a["execution"]),
+            np.asarray(a["exploration"]),
+            [str(s) for s in a["state"]],
+        )
+
+
+def state_key(state: dict[str, bool]) -> str:
+    """A contact state as a readable key: the ground-truth flags that hold."""
+    on = sorted(k for k, v in state.items() if v)
+    return "+".join(on) if on else "free"
+
+
+def explore_replays(
+    config: TaskConfig,
+    plan: list[PlannedSkill],
+    n_nominal: int,
+    n_perturbed: int,
+    seed: int,
+    failure_case: str | None = None,
+    show: bool = True,
+) -> ExplorationSet:
+    """Replays the plan open loop, ``n_nominal`` times in the demonstrated world and
+    ``n_perturbed`` times under the task's failure case, exploring after every skill."""
+    from manigraph.policies.replay import GraphReplay
+
+    case = failures.failure_case(config, failure_case)
+    rows: dict[str, list] = {
+        "features": [],
+        "skill": [],
+        "nominal": [],
+        "execution": [],
+        "exploration": [],
+    }
+    states: list[str] = []
+    rotations = config.task == "unscrew"
+    runs = [(True, k) for k in range(n_nominal)] + [(False, k) for k in range(n_perturbed)]
+    for execution, (is_nominal, k) in enumerate(
+        progress(runs, "replays with exploration", enabled=show)
+    ):
+        rng = np.random.default_rng([seed, int(is_nominal), k])
+        perturbation = failures.nominal(config, rng) if is_nominal else case.draw(rng)
+
+        def after(episode: Episode, index: int, ps: PlannedSkill, _ex=execution, _n=is_nominal):
+            state = state_key(episode.contact_state())
+            first, last = explore(episode, rotations=rotations)
+            f = window_features(episode.oracle_frames(first, last), MODE_WINDOW, MODE_STRIDE)
+            rows["features"].append(f)
+            rows["skill"] += [ps.skill] * len(f)
+            rows["nominal"] += [_n] * len(f)
+            rows["execution"] += [_ex] * len(f)
+            rows["exploration"] += [len(rows["features"]) - 1] * len(f)
+            states.extend([state] * len(f))
+
+        ep = Episode(
+            config, perturbation if perturbation is not None else NOMINAL, seed + execution
+        )
+        try:
+            # The free-space state before the first skill is explored too, so that the detector
+            # knows what "no task contact yet" looks like; it counts as a state in which the
+            # first skill has not succeeded (a non-nominal exploration of it).
+            after(ep, -1, plan[0], _n=False)
+            GraphReplay(plan, None, goal_detection=False, after_skill=after).run(ep)
+        finally:
+            ep.close()
+    return ExplorationSet(
+        np.concatenate(rows["features"]),
+        np.asarray(rows["skill"]),
+        np.asarray(rows["nominal"], dtype=bool),
+        np.asarray(rows["execution"]),
+        np.asarray(rows["exploration"]),
+        states,
+    )
+
+
+def manipulation_graph_from(
+    skill_graph: SkillGraph, explorations: ExplorationSet, seed: int = 0, **options
+) -> ManipulationGraph:
+    """Modes from one row per exploration (000 §III-D); the detector from their windows."""
+    feats, skills, nominal, rows = explorations.per_exploration()
+    return ManipulationGraph.build(
+        skill_graph,
+        feats,
+        skills,
+        nominal,
+        detector_features=explorations.features,
+        detector_rows=rows,
+        seed=seed,
+        **options,
+    )

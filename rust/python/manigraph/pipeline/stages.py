@@ -1,0 +1,465 @@
+"""``manigraph run``: the whole pipeline as resumable stages writing one run folder.
+
+Each stage writes its outputs atomically and is skipped when they exist, so an interrupted run
+loses nothing already finished and resumes where it stopped. ``run.json`` records the version,
+task and options; a folder written by another manigraph version or with other options is
+refused with what to do.
+
+Stages (each also a subcommand): ``demonstrations`` -> ``segmentation`` -> ``skill_graph`` ->
+``explorations`` (replays with exploration and failures) -> ``graph`` (modes and the
+manipulation graph) -> ``baselines`` (open loop, retry, random recovery) -> ``train`` (PPO
+recovery policy) -> ``evaluate`` (the learned policy, oracle agreement, mode detection) ->
+``report`` (figures, ``report.md``, ``report.json``).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from manigraph import __version__
+from manigraph._core import ConfigError, ManipulationGraph, SkillGraph
+from manigraph.io import atomic_path, write_json
+
+STAGES = (
+    "demonstrations",
+    "segmentation",
+    "skill_graph",
+    "explorations",
+    "graph",
+    "baselines",
+    "train",
+    "evaluate",
+    "report",
+)
+TASK_NAMES = ("grasp", "unscrew", "peg", "peg-straight", "peg-square", "peg-curved")
+
+
+class RunFolderError(ConfigError):
+    """A run folder that cannot be resumed with these settings."""
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    demonstrations: int = 10
+    explorations: int = 20  # nominal and as many perturbed (METHODS §5: 20 + 20)
+    held_out: int = 20  # explorations per condition for mode detection
+    evaluations: int = 20  # executions per condition per policy
+    timesteps: int = 30000
+    seed: int = 0
+
+    @classmethod
+    def quick(cls, seed: int = 0) -> RunOptions:
+        return cls(6, 6, 4, 10, 6000, seed)
+
+    def validate(self) -> None:
+        for k, v in asdict(self).items():
+            lo = 0 if k == "seed" else (3 if k == "demonstrations" else 1)
+            if not isinstance(v, int) or v < lo:
+                raise ConfigError(f"{k} = {v!r}: must be an integer >= {lo}")
+
+
+def task_config(name: str):
+    from manigraph.envs.tasks import TaskConfig
+
+    if name not in TASK_NAMES:
+        raise ConfigError(f"unknown task {name!r}; known: {list(TASK_NAMES)}")
+    if name.startswith("peg"):
+        return TaskConfig(task="peg", groove=name.split("-")[1] if "-" in name else "straight")
+    return TaskConfig(task=name)
+
+
+def _say(msg: str) -> None:
+    print(f"[manigraph] {msg}", file=sys.stderr, flush=True)
+
+
+class Run:
+    """A run folder for one task."""
+
+    def __init__(self, out: str | Path, task: str, options: RunOptions, show: bool = True):
+        options.validate()
+        self.out, self.options, self.show = Path(out), options, show
+        self.config = task_config(task)
+        self.task = self.config.name
+        self.out.mkdir(parents=True, exist_ok=True)
+        self._check_or_write_manifest()
+
+    def path(self, name: str) -> Path:
+        return self.out / name
+
+    def _check_or_write_manifest(self) -> None:
+        manifest = {
+            "manigraph_version": __version__,
+            "task": self.task,
+            "task_config": self.config.to_mapping(),
+            "options": asdict(self.options),
+        }
+        p = self.path("run.json")
+        if p.exists():
+            try:
+                old = json.loads(p.read_text())
+            except (OSError, json.JSONDecodeError) as e:
+                raise RunFolderError(
+                    f"{p}: unreadable ({e}); remove the folder or pick another --out"
+                ) from None
+            for key in ("manigraph_version", "task", "options"):
+                if old.get(key) != manifest[key]:
+                    raise RunFolderError(
+                        f"{self.out} was written with {key} = {old.get(key)!r}, this run has "
+                        f"{manifest[key]!r}: pick another --out, or remove the folder to start over"
+                    )
+        else:
+            write_json(p, manifest)
+
+    # -- stages ----------------------------------------------------------------------------
+    def demonstrations(self):
+        from manigraph.envs import dataset
+        from manigraph.pipeline.learn import record_demonstrations
+
+        p = self.path("demonstrations.h5")
+        if not p.exists():
+            _say(f"recording {self.options.demonstrations} demonstrations of {self.task}")
+            recs = record_demonstrations(
+                self.config, self.options.demonstrations, self.options.seed, self.show
+            )
+            dataset.save(p, recs)
+        return dataset.load(p)
+
+    def segmentation(self):
+        from manigraph.pipeline.learn import segment_recordings
+        from manigraph.segmentation import SegmentationConfig, score_events, segment
+
+        p = self.path("segmentation.json")
+        if p.exists():
+            return json.loads(p.read_text())
+        recs = self.demonstrations()
+        _say("segmenting with joint BOCPD (and each modality alone, for the comparison)")
+        cfg = SegmentationConfig()
+        cps = segment_recordings(recs, cfg, self.show)
+        sets = [
+            ("pose", "ft", "electrodes", "vibration"),
+            ("pose",),
+            ("ft",),
+            ("electrodes",),
+            ("vibration",),
+        ]
+        by_set = []
+        for mods in sets:
+            scores = []
+            for r, c in zip(recs, cps, strict=True):
+                cc = (
+                    c
+                    if len(mods) == 4
+                    else segment(r.signals(), cfg.with_modalities(mods)).changepoints
+                )
+                scores.append(score_events(cc, r.events, window=10))
+            events = []
+            for name in dict.fromkeys(n for s in scores for n in (e.name for e in s.events)):
+                hits = [e for s in scores for e in s.events if e.name == name]
+                events.append(
+                    {
+                        "name": name,
+                        "success_rate": float(np.mean([e.detected for e in hits])),
+                        "false_positive_rate": float(np.mean([e.false_positives for e in hits])),
+                        "demonstrations": len(hits),
+                    }
+                )
+            by_set.append(
+                {
+                    "modalities": list(mods),
+                    "events": events,
+                    "success_rate": float(np.mean([s.success_rate for s in scores])),
+                    "false_positive_rate": float(np.mean([s.false_positive_rate for s in scores])),
+                }
+            )
+        out = {
+            "changepoints": [[int(x) for x in c] for c in cps],
+            "by_modality_set": by_set,
+            "window_frames": 10,
+        }
+        write_json(p, out)
+        from manigraph.plotting import plot_segmentation
+
+        r = recs[0]
+        res = segment(r.signals(), cfg)
+        plot_segmentation(
+            self.path("segmentation.png"),
+            res.signal,
+            res.columns,
+            res.changepoints,
+            posterior=res.run_length_posterior(),
+            map_run_length=res.segmentation.map_run_length,
+            events=r.events,
+            title=f"{self.task}, demonstration 0: joint BOCPD, "
+            f"{len(res.changepoints)} changepoints",
+        )
+        return out
+
+    def skill_graph(self) -> tuple[SkillGraph, Any]:
+        from manigraph.pipeline.learn import skill_graph_from
+
+        p = self.path("skill_graph.json")
+        recs = self.demonstrations()
+        cps = [np.asarray(c, dtype=int) for c in self.segmentation()["changepoints"]]
+        if p.exists():
+            from manigraph.skills import segment_table
+
+            table = segment_table(
+                [r.pose for r in recs], [r.actions for r in recs], [r.ft for r in recs], cps
+            )
+            return SkillGraph.load(p), table
+        _say("clustering segment ends into a skill graph")
+        graph, table = skill_graph_from(recs, cps, self.task, seed=self.options.seed)
+        graph.save(p)
+        from manigraph.pipeline.figures import plot_skill_graph
+
+        plot_skill_graph(self.path("skill_graph.png"), graph, table)
+        return graph, table
+
+    def plan(self):
+        from manigraph.skills import replay_plan
+
+        return replay_plan(self.skill_graph()[0])
+
+    def explorations(self):
+        from manigraph.pipeline.learn import ExplorationSet, explore_replays
+
+        p, q = self.path("explorations.npz"), self.path("explorations_held_out.npz")
+        if not p.exists():
+            _say("replaying the skill graph with exploration, nominal and perturbed")
+            ex = explore_replays(
+                self.config,
+                self.plan(),
+                self.options.explorations,
+                self.options.explorations,
+                self.options.seed + 1000,
+                show=self.show,
+            )
+            with atomic_path(p) as tmp, open(tmp, "wb") as f:
+                np.savez_compressed(f, **ex.to_arrays())
+        if not q.exists():
+            _say("held-out replays for mode detection")
+            ex = explore_replays(
+                self.config,
+                self.plan(),
+                self.options.held_out,
+                self.options.held_out,
+                self.options.seed + 5000,
+                show=self.show,
+            )
+            with atomic_path(q) as tmp, open(tmp, "wb") as f:
+                np.savez_compressed(f, **ex.to_arrays())
+        return ExplorationSet.from_arrays(np.load(p)), ExplorationSet.from_arrays(np.load(q))
+
+    def graph(self) -> ManipulationGraph:
+        from manigraph.pipeline.learn import manipulation_graph_from
+
+        p = self.path("graph.json")
+        if p.exists():
+            return ManipulationGraph.load(p)
+        train, _ = self.explorations()
+        _say("discovering modes and building the manipulation graph")
+        sg, _ = self.skill_graph()
+        g = manipulation_graph_from(sg, train, seed=self.options.seed)
+        g.save(p)
+        write_json(self.path("mode_labels.json"), [int(x) for x in g.labels])
+        return g
+
+    def _evaluate(self, name: str, rl_policy=None):
+        from manigraph.policies.evaluation import evaluate_policy
+
+        return evaluate_policy(
+            name,
+            self.config,
+            self.plan(),
+            self.graph(),
+            self.options.evaluations,
+            self.options.seed + 9000,
+            rl_policy=rl_policy,
+            show=self.show,
+        )
+
+    def baselines(self) -> dict:
+        p = self.path("baselines.json")
+        if p.exists():
+            return json.loads(p.read_text())
+        out = {}
+        for name in ("open_loop", "retry", "random"):
+            ev = self._evaluate(name)
+            out[name] = {**ev.to_mapping(), "oracle_verdicts": ev.oracle_verdicts}
+        write_json(p, out)
+        return out
+
+    def train(self) -> Path:
+        from manigraph.policies.training import train
+
+        model = self.path("rl") / "model.zip"
+        done = self.path("rl") / "done.json"
+        if not done.exists():
+            _say(f"training a PPO recovery policy for {self.options.timesteps} steps")
+            self.graph()
+            t0 = time.perf_counter()
+            train(
+                self.config,
+                self.path("graph.json"),
+                self.path("rl"),
+                self.options.timesteps,
+                seed=self.options.seed,
+                show=self.show,
+            )
+            write_json(
+                done, {"timesteps": self.options.timesteps, "seconds": time.perf_counter() - t0}
+            )
+        return model
+
+    def evaluate(self) -> dict:
+        from manigraph.policies.evaluation import mode_detection, oracle_agreement
+        from manigraph.policies.training import load_policy
+
+        p = self.path("evaluation.json")
+        if p.exists():
+            return json.loads(p.read_text())
+        policy = load_policy(self.train())
+        ev = self._evaluate("rl", policy)
+        base = self.baselines()
+        rl = {**ev.to_mapping(), "oracle_verdicts": ev.oracle_verdicts}
+        from manigraph.policies.evaluation import PolicyEvaluation, Rate
+
+        evs = [
+            PolicyEvaluation(
+                n, Rate(0, 0), Rate(0, 0), oracle_verdicts=[tuple(v) for v in b["oracle_verdicts"]]
+            )
+            for n, b in base.items()
+            if n != "random"
+        ] + [ev]
+        train, held = self.explorations()
+        g = self.graph()
+        feats, skills, nominal, rows = train.per_exploration()
+        first = [int(np.flatnonzero(rows == i)[0]) for i in range(len(skills))]
+        states = [train.state[i] for i in first]
+        labels = json.loads(self.path("mode_labels.json").read_text())
+        out = {
+            "rl": rl,
+            "oracle": oracle_agreement(evs),
+            "modes": mode_detection(g, states, labels, held),
+        }
+        write_json(p, out)
+        return out
+
+    def report(self) -> dict:
+        from manigraph.pipeline.figures import plot_manipulation_graph, plot_rates, plot_similarity
+
+        seg = self.segmentation()
+        sg, _ = self.skill_graph()
+        g = self.graph()
+        base, ev = self.baselines(), self.evaluate()
+        policies = {
+            n: {k: v for k, v in b.items() if k != "oracle_verdicts"} for n, b in base.items()
+        }
+        policies["rl"] = {k: v for k, v in ev["rl"].items() if k != "oracle_verdicts"}
+        joint = seg["by_modality_set"][0]
+        report = {
+            "manigraph_version": __version__,
+            "task": self.task,
+            "options": asdict(self.options),
+            "segmentation": {
+                "modalities": joint["modalities"],
+                "events": joint["events"],
+                "success_rate": joint["success_rate"],
+                "false_positive_rate": joint["false_positive_rate"],
+                "by_modality_set": seg["by_modality_set"],
+            },
+            "skill_graph": {"nodes": sg.num_skills, "edges": len(sg.edges)},
+            "modes": ev["modes"],
+            "manipulation_graph": {"modes": g.num_modes, "goal_skill": g.goal_skill},
+            "oracle": ev["oracle"],
+            "policies": policies,
+            "files": {"graph": "graph.json", "model": "rl/model.zip"},
+        }
+        write_json(self.path("report.json"), report)
+        train, _ = self.explorations()
+        feats, *_ = train.per_exploration()
+        labels = np.array(json.loads(self.path("mode_labels.json").read_text()))
+        names = {m["id"]: f"M{m['id']} {m['state'][:18]}" for m in ev["modes"]}
+        plot_similarity(self.path("similarity.png"), feats, labels, names)
+        plot_manipulation_graph(self.path("manipulation_graph.png"), g)
+        plot_rates(self.path("rates.png"), policies, ev["modes"], joint["events"])
+        with atomic_path(self.path("report.md")) as tmp:
+            tmp.write_text(render_markdown(report))
+        return report
+
+    def run_until(self, stage: str) -> Any:
+        if stage not in STAGES:
+            raise ConfigError(f"unknown stage {stage!r}; known: {list(STAGES)}")
+        result = None
+        for s in STAGES[: STAGES.index(stage) + 1]:
+            result = getattr(self, s)()
+        return result
+
+
+def render_markdown(r: dict) -> str:
+    lines = [
+        f"# manigraph run: {r['task']}",
+        "",
+        f"manigraph {r['manigraph_version']}, options {r['options']}.",
+        "",
+        "## Segmentation (joint BOCPD, ground-truth events +-10 frames)",
+        "",
+        "| event | segmented | false positives per gap |",
+        "|---|---|---|",
+    ]
+    for e in r["segmentation"]["events"]:
+        lines.append(f"| {e['name']} | {e['success_rate']:.0%} | {e['false_positive_rate']:.2f} |")
+    lines += ["", "| modalities | events segmented | false positives per gap |", "|---|---|---|"]
+    for s in r["segmentation"]["by_modality_set"]:
+        lines.append(
+            f"| {'+'.join(s['modalities'])} | {s['success_rate']:.0%} "
+            f"| {s['false_positive_rate']:.2f} |"
+        )
+    lines += [
+        "",
+        f"## Skill graph: {r['skill_graph']['nodes']} skills, {r['skill_graph']['edges']} edges",
+        "",
+        "![skill graph](skill_graph.png)",
+        "",
+        f"## Modes: {len(r['modes'])} ({sum(m['kind'] == 'success' for m in r['modes'])} success)",
+        "",
+        "| mode | kind | skills | ground-truth state | held-out detection |",
+        "|---|---|---|---|---|",
+    ]
+    for m in r["modes"]:
+        d = (
+            "n/a"
+            if m["detection_rate"] is None
+            else f"{m['detection_rate']:.0%} of {m['explorations']}"
+        )
+        lines.append(f"| M{m['id']} | {m['kind']} | {m['skills']} | {m['state']} | {d} |")
+    o = r["oracle"]
+    lines += [
+        "",
+        "![similarity](similarity.png) ![manipulation graph](manipulation_graph.png)",
+        "",
+        f"## Oracle agreement with ground truth: {o['agreement']:.0%} of {o['episodes']} episodes",
+        f"(false positives {o['false_positives']}, false negatives {o['false_negatives']})",
+        "",
+        "## Policies (task success, ground truth, 95% Wilson intervals)",
+        "",
+        "| policy | nominal | perturbed | recovery from failure starts |",
+        "|---|---|---|---|",
+    ]
+    for n, p in r["policies"].items():
+
+        def f(x):
+            lo, hi = x["ci95"]
+            return f"{x['success_rate']:.0%} [{lo:.0%}, {hi:.0%}] (n={x['trials']})"
+
+        rec = f(p["recovery"]) if "recovery" in p else "-"
+        lines.append(f"| {n} | {f(p['nominal'])} | {f(p['perturbed'])} | {rec} |")
+    lines += ["", "![rates](rates.png)", ""]
+    return "\n".join(lines)

@@ -1,0 +1,98 @@
+"""Gymnasium environments over the MuJoCo tasks with the learned graph's oracle."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import manigraph.envs
+from manigraph import GraphFileError
+from manigraph.envs import ENV_IDS, ActionError, OracleVecEnv
+from manigraph.envs.tasks import TaskConfigError
+
+
+@pytest.fixture(scope="module")
+def graph_file(tiny_peg_run):
+    return str(tiny_peg_run.path("graph.json"))
+
+
+def make(graph_file, **kw):
+    return gym.make("manigraph/PegInHoleRecovery-v0", graph=graph_file, **kw)
+
+
+def test_ids_are_registered():
+    assert "manigraph/PegInHoleRecovery-v0" in ENV_IDS and len(ENV_IDS) == 6
+    for i in ENV_IDS:
+        assert i in gym.registry
+    assert manigraph.envs.__name__ == "manigraph.envs"
+
+
+def test_recovery_env_starts_in_a_failure_and_passes_both_checkers(graph_file):
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = make(graph_file)
+    obs, info = env.reset(seed=3)
+    assert env.observation_space.contains(obs)
+    assert info["failure_start"], "the miss_groove perturbation must make the replay fail"
+    obs, r, term, trunc, info = env.step(env.action_space.sample())
+    for k in ("reward_success", "reward_failure", "reward_time", "mode", "skill"):
+        assert k in info
+    assert r == pytest.approx(sum(v for k, v in info.items() if k.startswith("reward_")))
+    check_env(env.unwrapped, skip_render_check=True)
+    sb3_check_env(env.unwrapped, warn=True)
+    env.close()
+
+
+def test_reset_with_a_seed_is_deterministic(graph_file):
+    def rollout(seed):
+        env = make(graph_file)
+        obs, _ = env.reset(seed=seed)
+        out = [obs]
+        for a in np.linspace(-1, 1, 8 * 6).reshape(8, 6).astype(np.float32):
+            out.append(env.step(a)[0])
+        env.close()
+        return np.array(out)
+
+    a, b = rollout(11), rollout(11)
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, rollout(12))
+
+
+def test_bad_actions_graphs_and_arguments_are_specific_errors(graph_file, tmp_path):
+    env = make(graph_file)
+    env.reset(seed=0)
+    with pytest.raises(ActionError, match="outside the action space"):
+        env.step(np.full(6, 2.0, np.float32))
+    with pytest.raises(ActionError, match="shape"):
+        env.step(np.zeros(3, np.float32))
+    env.close()
+    with pytest.raises(GraphFileError, match="not of 'grasp'"):
+        gym.make("manigraph/GraspRecovery-v0", graph=graph_file)
+    with pytest.raises(GraphFileError, match="no such graph file"):
+        make(str(tmp_path / "missing.json"))
+    with pytest.raises(TaskConfigError, match="kind"):
+        make(graph_file, kind="sometimes")
+    with pytest.raises(TaskConfigError, match="failure case"):
+        make(graph_file, failure_case="earthquake")
+    with pytest.raises(ValueError, match="unknown field"):
+        make(graph_file, oracle={"windw": 3})
+
+
+def test_batched_vec_env_steps_and_auto_resets(graph_file):
+    from manigraph.envs.tasks import TaskConfig
+    from manigraph.policies.training import make_vec_env
+
+    venv = make_vec_env(TaskConfig(task="peg"), graph_file, n_envs=2, seed=5)
+    assert isinstance(venv.venv, OracleVecEnv)
+    obs = venv.reset()
+    assert obs.shape == (2, venv.observation_space.shape[0])
+    done_seen = False
+    for _ in range(85):  # past max_episode_steps: every env must have been reset once
+        obs, rew, done, infos = venv.step(np.zeros((2, 6), np.float32))
+        assert rew.shape == (2,)
+        if done.any():
+            done_seen = True
+            i = int(np.flatnonzero(done)[0])
+            assert "terminal_observation" in infos[i]
+    assert done_seen
+    venv.close()

@@ -1,0 +1,121 @@
+"""The oracle (Rust core, batched) and the window features modes are learned from."""
+
+import numpy as np
+import pytest
+
+from manigraph import ConfigError, ManipulationGraph, ShapeError, SkillGraph
+from manigraph._core import (
+    FEATURE_DIM,
+    FRAME_DIM,
+    REWARD_TERMS,
+    NonFiniteError,
+    Oracle,
+    window_features,
+)
+
+
+def frames_of(level: float, n: int, rng) -> np.ndarray:
+    """Raw frames of a contact state: 0 free, 1 light contact, 2 pressed."""
+    f = np.zeros((n, FRAME_DIM))
+    f[:, 2] = -4.0 * level + 0.05 * rng.standard_normal(n)
+    f[:, 6:-1] = 20.0 * level + rng.standard_normal((n, FRAME_DIM - 7))
+    f[:, -1] = 0.1 - 0.01 * level  # the tool's height
+    return f
+
+
+@pytest.fixture(scope="module")
+def graph():
+    """Two skills (reach -> contact, press -> pressed); a perturbed press stays light."""
+    rng = np.random.default_rng(0)
+    poses, demo = [], []
+    for d in range(6):
+        poses += [[0, 0, 0.1 + 0.001 * d, 0, 0, 0], [0, 0, 0.001 * d, 0, 0, 0]]
+        demo += [d, d]
+    sg = SkillGraph.build(np.array(poses), np.array(demo), n_skills=2, task="toy")
+    reach, press = (int(a) for a in sg.assignments[:2])
+    rows, skills, nominal, windows, owner = [], [], [], [], []
+    for skill, level, nom in [(reach, 1, True), (press, 2, True), (press, 1, False)]:
+        for _ in range(8):
+            w = window_features(frames_of(level, 60, rng), 20, 10)
+            owner += [len(rows)] * len(w)
+            windows.append(w)
+            rows.append(w.mean(axis=0))
+            skills.append(skill)
+            nominal.append(nom)
+    g = ManipulationGraph.build(
+        sg,
+        np.array(rows),
+        np.array(skills),
+        np.array(nominal),
+        detector_features=np.concatenate(windows),
+        detector_rows=np.array(owner),
+    )
+    return g, reach, press
+
+
+def test_window_features_shape_and_errors():
+    rng = np.random.default_rng(1)
+    f = window_features(frames_of(1, 100, rng), 20, 10)
+    assert f.shape == (9, FEATURE_DIM)
+    with pytest.raises(ShapeError):
+        window_features(np.zeros((100, 10)))
+    bad = frames_of(1, 30, rng)
+    bad[3, 7] = np.nan
+    with pytest.raises(NonFiniteError):
+        window_features(bad)
+
+
+def test_batched_oracle_rewards_success_and_terminates_at_the_goal(graph):
+    g, reach, press = graph
+    assert g.goal_skill == press
+    oracle = Oracle(g, 2)
+    rng = np.random.default_rng(2)
+    total, seen_skill = np.zeros(2), []
+    for step in range(40):
+        level0 = 1.0 if step < 10 else 2.0  # env 0 touches, then presses; env 1 only touches
+        out = oracle.step(np.stack([frames_of(level0, 5, rng), frames_of(1.0, 5, rng)]))
+        assert out["terms"].shape == (2, len(REWARD_TERMS))
+        assert np.allclose(out["terms"].sum(axis=1), out["reward"])
+        assert out["belief"].shape == (2, g.num_modes)
+        total += out["reward"]
+        seen_skill.append(int(out["skill"][0]))
+        if out["terminated"][0]:
+            break
+    assert out["terminated"][0] and not out["terminated"][1]
+    assert seen_skill[0] == reach and press in seen_skill
+    assert total[0] > total[1]
+
+
+def test_oracle_bad_input_is_specific(graph):
+    g, reach, _ = graph
+    oracle = Oracle(g, 2)
+    with pytest.raises(ShapeError, match="2, frames_per_env"):
+        oracle.step(np.zeros((3, 5, FRAME_DIM)))
+    x = np.zeros((2, 5, FRAME_DIM))
+    x[1, 2, 4] = np.inf
+    with pytest.raises(NonFiniteError):
+        oracle.step(x)
+    with pytest.raises(ConfigError, match="unknown field"):
+        Oracle(g, 1, {"windw": 10})
+    with pytest.raises(ConfigError):
+        Oracle(g, 1, {"termination": "sometimes"})
+    with pytest.raises(ValueError, match="confirm"):
+        Oracle(g, 1, {"confirm": 0})
+    with pytest.raises(ValueError, match="skill"):
+        oracle.reset(0, 99)
+    assert Oracle(g, 1, {"weights": {"time": -0.5}}).config["weights"]["time"] == -0.5
+
+
+def test_graph_with_other_features_is_refused():
+    sg = SkillGraph.build(
+        np.array([[0, 0, z, 0, 0, 0] for z in (0.0, 0.1, 0.0, 0.1, 0.0, 0.1)]),
+        np.array([0, 0, 1, 1, 2, 2]),
+        n_skills=2,
+    )
+    rng = np.random.default_rng(3)
+    feats = np.concatenate([rng.normal(0, 0.1, (3, 5)), rng.normal(3, 0.1, (3, 5))])
+    g = ManipulationGraph.build(
+        sg, feats, np.array([0, 0, 0, 1, 1, 1]), np.ones(6, bool), n_modes=2
+    )
+    with pytest.raises(ConfigError, match="window features"):
+        Oracle(g, 1)

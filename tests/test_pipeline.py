@@ -1,0 +1,75 @@
+"""``manigraph run``: the whole pipeline on a tiny budget, its report, resuming and bad input."""
+
+import json
+
+import pytest
+
+from manigraph.pipeline.stages import STAGES, Run, RunFolderError, RunOptions
+from manigraph.policies.training import TrainingConfigError, load_algo_config
+
+
+def test_whole_pipeline_writes_the_report(tiny_peg_run):
+    report = tiny_peg_run.run_until("report")
+    out = tiny_peg_run.out
+    for f in (
+        "graph.json",
+        "report.md",
+        "report.json",
+        "rl/model.zip",
+        "segmentation.png",
+        "skill_graph.png",
+        "similarity.png",
+        "manipulation_graph.png",
+        "rates.png",
+    ):
+        assert (out / f).exists(), f
+    r = json.loads((out / "report.json").read_text())
+    assert r == json.loads(json.dumps(report))
+    assert r["task"] == "peg-straight"
+    assert r["skill_graph"]["nodes"] >= 2
+    names = [e["name"] for e in r["segmentation"]["events"]]
+    assert names[0] == "surface_contact" and "hole_bottom" in names
+    for e in r["segmentation"]["events"]:
+        assert 0 <= e["success_rate"] <= 1 and e["false_positive_rate"] >= 0
+    kinds = {m["kind"] for m in r["modes"]}
+    assert kinds == {"success", "failure"}
+    assert 0 <= r["oracle"]["agreement"] <= 1
+    for p in ("open_loop", "retry", "rl"):
+        assert 0 <= r["policies"][p]["success_rate"] <= 1
+    # The demonstrated world: the replayed graph inserts the peg.
+    assert r["policies"]["open_loop"]["nominal"]["success_rate"] == 1.0
+
+
+def test_stages_resume_and_refuse_other_settings(tiny_peg_run):
+    out = tiny_peg_run.out
+    before = (out / "graph.json").read_bytes()
+    again = Run(out, "peg", tiny_peg_run.options, show=False)
+    again.run_until("graph")  # nothing to redo: the files stay as they were
+    assert (out / "graph.json").read_bytes() == before
+    with pytest.raises(RunFolderError, match="pick another --out"):
+        Run(out, "peg", RunOptions.quick(seed=1), show=False)
+    with pytest.raises(RunFolderError, match="task"):
+        Run(out, "grasp", tiny_peg_run.options, show=False)
+    with pytest.raises(ValueError, match="unknown stage"):
+        again.run_until("dance")
+    assert STAGES[-1] == "report"
+
+
+def test_training_configs_are_validated(tmp_path):
+    cfg = load_algo_config("ppo", "manigraph/PegInHoleRecovery-v0")
+    assert cfg["n_steps"] > 0
+    assert load_algo_config("sac", "manigraph/GraspRecovery-v0")["buffer_size"] > 0
+    bad = tmp_path / "ppo.toml"
+    bad.write_text('["manigraph/PegInHoleRecovery-v0"]\nn_stepz = 3\n')
+    with pytest.raises(TrainingConfigError, match="n_stepz"):
+        load_algo_config("ppo", "manigraph/PegInHoleRecovery-v0", bad)
+    bad.write_text('["manigraph/PegInHoleRecovery-v0"]\ngamma = 2.0\n')
+    with pytest.raises(TrainingConfigError, match="gamma"):
+        load_algo_config("ppo", "manigraph/PegInHoleRecovery-v0", bad)
+    bad.write_text('["manigraph/PegInHoleRecovery-v0"]\nn_steps = "many"\n')
+    with pytest.raises(TrainingConfigError, match="n_steps"):
+        load_algo_config("ppo", "manigraph/PegInHoleRecovery-v0", bad)
+    with pytest.raises(TrainingConfigError, match="no section"):
+        load_algo_config("ppo", "manigraph/Nothing-v0")
+    with pytest.raises(TrainingConfigError, match="unknown algorithm"):
+        load_algo_config("dqn", "manigraph/PegInHoleRecovery-v0")
