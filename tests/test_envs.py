@@ -96,3 +96,12 @@ def test_batched_vec_env_steps_and_auto_resets(graph_file):
             assert "terminal_observation" in infos[i]
     assert done_seen
     venv.close()
+
+
+@pytest.mark.parametrize("groove", ["straight", "square", "curved"])
+def test_bundled_graphs_make_the_environments_work_out_of_the_box(groove):
+    env = gym.make("manigraph/PegInHole-v0", groove=groove)
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    env.step(env.action_space.sample())
+    env.close()
