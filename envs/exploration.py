@@ -3,8 +3,9 @@
 METHODS §4: a skill is a force-position controller with a goal detector; its targets are relative
 to where the skill starts (an early finish offsets the following skills); when the goal is not
 detected the desired force is raised by 1 N and the skill repeated. After each skill the robot
-explores: +-5 mm along the three axes of the end-effector frame (for unscrewing, also +-5 degrees
-about the palm normal), and the signals of those movements are what mode discovery clusters.
+explores: a moment at rest, then +-5 mm along the tangential axes of the end-effector frame (the
+papers also use the approach axis, see ``AXES``; for unscrewing also +-5 degrees about the palm
+normal), and the signals of those movements are what mode discovery clusters.
 """
 
 from __future__ import annotations
@@ -22,6 +23,10 @@ from manigraph.envs.simulation import Frame
 EXPLORATION_STEP = 0.005  # m
 EXPLORATION_TURN = np.deg2rad(5.0)
 REST = 1.0  # s
+#: End-effector axes explored: the two tangential ones. The papers also move +-5 mm along the
+#: approach axis; here that lifted the peg out of the hole it was exploring and made every
+#: mode's height spread +-5 mm, so that hovering 2 mm above the board passed for "in the hole".
+AXES = (0, 1)
 
 
 @dataclass
@@ -85,7 +90,7 @@ def explore(episode: Episode, rotations: bool = False, duration: float = 0.25) -
     # (an oracle judges both).
     episode.run(Motion("explore_rest", home, REST, grip, force))
     frame = rotation(*home[3:])
-    moves = [frame[:, a] * s * EXPLORATION_STEP for a in range(3) for s in (1.0, -1.0)]
+    moves = [frame[:, a] * s * EXPLORATION_STEP for a in AXES for s in (1.0, -1.0)]
     deltas = [np.concatenate([m, np.zeros(3)]) for m in moves]
     if rotations:
         for s in (1.0, -1.0):

@@ -27,7 +27,7 @@ from gymnasium import spaces
 from manigraph._core import GraphFileError, ManipulationGraph, Oracle
 from manigraph.envs import failures
 from manigraph.envs.driver import ACTION_DIM, FRAMES_PER_STEP, OBS_CLIP, Driver, obs_dim
-from manigraph.envs.episodes import Episode
+from manigraph.envs.episodes import Episode, oracle_frame
 from manigraph.envs.tasks import TaskConfig, TaskConfigError
 
 KINDS = ("task", "recovery")
@@ -148,7 +148,11 @@ class OracleEnv(gym.Env):
         return self.start_skill
 
     def first_observation(self) -> np.ndarray:
-        frames = self.episode.oracle_frames(max(0, self.episode.frames - FRAMES_PER_STEP))
+        ep = self.episode
+        if ep.frames == 0:  # the task kind starts before any frame was recorded
+            frames = oracle_frame(ep.sim.read())[None]
+        else:
+            frames = ep.oracle_frames(max(0, ep.frames - FRAMES_PER_STEP))
         return self.driver.observation(frames, self._belief, self._onehot(self.start_skill))
 
     def apply(self, action) -> np.ndarray:

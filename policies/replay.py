@@ -26,6 +26,7 @@ from manigraph.skills import PlannedSkill
 #: as the papers' goal detectors do, cut the peg's slide short: the window verdicts during a
 #: motion are not reliable enough yet, see the notes of issue 5.)
 GOAL_WINDOW_SHARE = 0.7
+GOAL_HOLD = 0.3  # s
 RETRY_FORCE = 1.0  # N per retry (METHODS §4)
 
 
@@ -97,7 +98,10 @@ def recover(
     driver = Driver(episode)
     n_modes, n_skills = rec.num_modes, watch.n_skills
     onehot = np.eye(n_skills)[skill]
-    frames = episode.oracle_frames(max(0, episode.frames - FRAMES_PER_STEP))
+    if episode.frames == 0:
+        frames = oracle_frame(episode.sim.read())[None]
+    else:
+        frames = episode.oracle_frames(max(0, episode.frames - FRAMES_PER_STEP))
     obs = driver.observation(frames, np.full(n_modes, 1.0 / n_modes), onehot)
     for _ in range(max_steps):
         frames = driver.act(policy(obs))
@@ -209,7 +213,10 @@ class GraphReplay:
         return result, watch
 
     def _run_motion(self, episode, watch, ps, target, force) -> bool:
-        motion = Motion(f"skill_{ps.skill}", target, ps.duration, ps.grip, force)
+        # With goal detection the target is held a moment, so that the oracle's window can
+        # fill with the state the skill ended in.
+        hold = GOAL_HOLD if self.goal_detection else 0.0
+        motion = Motion(f"skill_{ps.skill}", target, ps.duration, ps.grip, force, hold=hold)
         if watch is None:
             episode.run(motion)
             return False

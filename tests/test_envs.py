@@ -98,9 +98,18 @@ def test_batched_vec_env_steps_and_auto_resets(graph_file):
     venv.close()
 
 
-@pytest.mark.parametrize("groove", ["straight", "square", "curved"])
-def test_bundled_graphs_make_the_environments_work_out_of_the_box(groove):
-    env = gym.make("manigraph/PegInHole-v0", groove=groove)
+@pytest.mark.parametrize(
+    ("env_id", "kwargs"),
+    [
+        ("manigraph/PegInHole-v0", {"groove": "straight"}),
+        ("manigraph/PegInHole-v0", {"groove": "square"}),
+        ("manigraph/PegInHole-v0", {"groove": "curved"}),
+        ("manigraph/Grasp-v0", {}),
+        ("manigraph/Unscrew-v0", {}),
+    ],
+)
+def test_bundled_graphs_make_the_environments_work_out_of_the_box(env_id, kwargs):
+    env = gym.make(env_id, **kwargs)
     obs, _ = env.reset(seed=0)
     assert env.observation_space.contains(obs)
     env.step(env.action_space.sample())

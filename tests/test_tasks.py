@@ -165,14 +165,21 @@ def test_skill_retry_raises_the_force_until_the_goal_fires():
     assert outcome.goal_reached and outcome.attempts >= 2
 
 
-def test_exploration_moves_5_mm_along_each_axis_and_returns():
+def test_exploration_rests_then_moves_5_mm_along_the_tangential_axes_and_returns():
+    from manigraph.envs.exploration import AXES, REST
+
     ep = Episode(TaskConfig("grasp"), seed=0)
     start = ep.controller.pose.copy()
     first, last = explore(ep)
     rec = ep.recording()
-    moved = rec.pose[first:last, :3] - start[:3]
-    assert last - first == 12 * 25
-    np.testing.assert_allclose(np.abs(moved).max(axis=0), 0.005, atol=0.0015)
+    rest = int(round(REST * 100))
+    assert last - first == rest + 4 * len(AXES) * 25
+    assert np.abs(rec.pose[first : first + rest, :3] - start[:3]).max() < 0.0015
+    moved = np.abs(rec.pose[first + rest : last, :3] - start[:3]).max(axis=0)
+    np.testing.assert_allclose(
+        moved[list(AXES)], 0.005, atol=0.0015
+    )  # the tcp frame is the world's
+    assert moved[2] < 0.0015
     np.testing.assert_allclose(rec.pose[last - 1, :3], start[:3], atol=0.001)
 
 

@@ -236,8 +236,8 @@ pub struct Verdict {
     pub distance: f64,
 }
 
-/// Recognises modes: a diagonal Gaussian per mode, and a novelty threshold learned from the
-/// training data.
+/// Recognises modes: a Gaussian per mode with one diagonal covariance pooled over all modes,
+/// and a novelty threshold per mode learned from the training data.
 ///
 /// Novelty rule: with `d` the mean squared standardised distance of a signal to a mode, a
 /// signal is novel when `d` to its nearest mode exceeds `NOVELTY_MARGIN` times the largest
@@ -251,6 +251,10 @@ pub struct ModeDetector {
 }
 
 pub const NOVELTY_MARGIN: f64 = 2.0;
+/// Variance floor of every feature, as a share of its variance over all training signals. At
+/// 1e-2 the tool height's floor was 2 mm, wider than the 3 mm between "in the hole" and
+/// "hovering above the board".
+pub const VARIANCE_FLOOR: f64 = 1e-3;
 pub const MIN_THRESHOLD: f64 = 1.0;
 
 impl ModeDetector {
@@ -263,7 +267,7 @@ impl ModeDetector {
         let floor: Vec<f64> = column_moments(features, dim)
             .1
             .iter()
-            .map(|v| 1e-2 * v + 1e-12)
+            .map(|v| VARIANCE_FLOOR * v + 1e-12)
             .collect();
         let mut models = Vec::new();
         for mode in 0..k {
@@ -287,16 +291,36 @@ impl ModeDetector {
             let variance: Vec<f64> = (0..dim)
                 .map(|j| rows.iter().map(|r| (r[j] - mean[j]).powi(2)).sum::<f64>() / m + floor[j])
                 .collect();
-            let mut model = ModeModel {
+            let model = ModeModel {
                 mode,
                 mean,
                 variance,
                 novelty_threshold: 0.0,
             };
-            let worst = rows.iter().map(|r| distance(&model, r)).fold(0.0, f64::max);
-            model.novelty_threshold = (NOVELTY_MARGIN * worst).max(MIN_THRESHOLD);
-            models.push(model);
+            models.push((model, rows));
         }
+        // One variance for all modes, pooled over their members (an equal-covariance
+        // discriminant): with a variance of their own, modes learned from explorations that
+        // moved a lot became broad enough to claim any signal far from all of them.
+        let total: f64 = models.iter().map(|(_, r)| r.len() as f64).sum();
+        let pooled: Vec<f64> = (0..dim)
+            .map(|j| {
+                models
+                    .iter()
+                    .map(|(m, r)| m.variance[j] * r.len() as f64)
+                    .sum::<f64>()
+                    / total
+            })
+            .collect();
+        let models = models
+            .into_iter()
+            .map(|(mut model, rows)| {
+                model.variance = pooled.clone();
+                let worst = rows.iter().map(|r| distance(&model, r)).fold(0.0, f64::max);
+                model.novelty_threshold = (NOVELTY_MARGIN * worst).max(MIN_THRESHOLD);
+                model
+            })
+            .collect();
         Ok(Self { dim, models })
     }
 
