@@ -1,9 +1,11 @@
 """What the oracle adds to an environment step (target: <= 5%).
 
 Steps the peg recovery environment with a fixed action sequence twice per round: the
-simulation and the agent's controller alone (``env.apply``), and the whole step (``env.step``:
-the same plus the oracle's batched call and the info record). Also times the batched oracle
-alone for N environments at once. Needs a graph file: the bundled one, or ``--graph``.
+environment without the oracle (the simulation, the agent's controller and the observation,
+with the belief held fixed) and the whole step (``env.step``: the same with the oracle's
+batched call, its belief in the observation, the info record and the ground-truth check). Also
+times the batched oracle alone for N environments at once. Needs a graph file: the bundled
+one, or ``--graph``.
 
     python benches/bench_oracle.py [--graph runs/peg-quick/graph.json] [--steps 400]
 """
@@ -33,8 +35,9 @@ def main() -> None:
     for _round in range(3):
         env.reset(seed=1)
         t0 = time.perf_counter()
+        belief, onehot = np.zeros(env.n_modes), np.zeros(env.n_skills)
         for a in actions:
-            env.apply(a)
+            env.driver.observation(env.apply(a), belief, onehot)
         t_sim += time.perf_counter() - t0
         env.reset(seed=1)
         t0 = time.perf_counter()
