@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from manigraph._core import FRAME_DIM
 from manigraph.envs.episodes import Episode, oracle_frame
 from manigraph.envs.hand import BASE_KP_LINEAR, ELECTRODES
 
@@ -30,7 +31,6 @@ FRAMES_PER_STEP = 5
 MAX_FORCE = 10.0
 MAX_GRIP_CHANGE = 0.005
 OBS_CLIP = 10.0
-ORACLE_FRAME_DIM = 64
 BASE_OBS = 18
 
 
@@ -76,7 +76,7 @@ class Driver:
         cmd = pose.copy()
         cmd[2] -= (self.force - self.start_force) / BASE_KP_LINEAR
         grip = self.start_grip + self.grip
-        frames = np.empty((FRAMES_PER_STEP, ORACLE_FRAME_DIM))
+        frames = np.empty((FRAMES_PER_STEP, FRAME_DIM))
         for k in range(FRAMES_PER_STEP):
             sim.command(ctl.joints_for(cmd), grip)
             ctl.command, ctl.fingers = cmd, grip

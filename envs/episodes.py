@@ -64,9 +64,7 @@ class Recording:
 
     def oracle_frames(self) -> np.ndarray:
         """(T, 64): the raw frames the oracle reads (F/T, E1..E19 of each finger, tcp height)."""
-        t = self.num_frames
-        el = self.electrodes[:, :, : len(ELECTRODES)].reshape(t, -1)
-        return np.concatenate([self.ft, el, self.pose[:, 2:3]], axis=1)
+        return oracle_rows(self.ft, self.electrodes, self.pose)
 
     def to_demonstration(self):
         from manigraph.synthetic import Demonstration
@@ -74,10 +72,16 @@ class Recording:
         return Demonstration(self.signals(), list(self.events), RATE_HZ)
 
 
+def oracle_rows(ft: np.ndarray, electrodes: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """(T, 64): frames as the oracle reads them (F/T, E1..E19 of each finger, tcp height) from
+    ft (T, 6), electrodes (T, 3, 21) and pose (T, 6)."""
+    el = np.asarray(electrodes)[:, :, : len(ELECTRODES)].reshape(len(ft), -1)
+    return np.concatenate([ft, el, np.asarray(pose)[:, 2:3]], axis=1)
+
+
 def oracle_frame(frame: Frame) -> np.ndarray:
-    """(64,): one frame as the oracle reads it (F/T, E1..E19 of each finger, tcp height)."""
-    el = frame.electrodes[:, : len(ELECTRODES)].ravel()
-    return np.concatenate([frame.ft, el, frame.pose[2:3]])
+    """(64,): one frame as the oracle reads it."""
+    return oracle_rows(frame.ft[None], frame.electrodes[None], frame.pose[None])[0]
 
 
 def extract_events(states: list[dict[str, bool]], order: tuple[str, ...]) -> list[tuple[str, int]]:
@@ -150,10 +154,11 @@ class Episode:
     def oracle_frames(self, first: int = 0, last: int | None = None) -> np.ndarray:
         """(n, 64): recorded frames ``first:last`` as the oracle reads them."""
         r = self._rows
-        ft = np.asarray(r["ft"][first:last])
-        el = np.asarray(r["electrodes"][first:last])[:, :, : len(ELECTRODES)]
-        z = np.asarray(r["pose"][first:last])[:, 2:3]
-        return np.concatenate([ft, el.reshape(len(ft), -1), z], axis=1)
+        return oracle_rows(
+            np.asarray(r["ft"][first:last]),
+            np.asarray(r["electrodes"][first:last]),
+            np.asarray(r["pose"][first:last]),
+        )
 
     def recording_success(self) -> bool:
         """Ground truth: whether the task has succeeded so far (evaluation only)."""

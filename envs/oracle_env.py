@@ -24,7 +24,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from manigraph._core import GraphFileError, ManipulationGraph, Oracle
+from manigraph._core import REWARD_TERMS, GraphFileError, ManipulationGraph, Oracle
 from manigraph.envs import failures
 from manigraph.envs.driver import ACTION_DIM, FRAMES_PER_STEP, OBS_CLIP, Driver, obs_dim
 from manigraph.envs.episodes import Episode, oracle_frame
@@ -177,8 +177,6 @@ class OracleEnv(gym.Env):
         (observation, reward, terminated, info)."""
         self._belief = j["belief"][i]
         obs = self.driver.observation(frames, self._belief, self._onehot(int(j["skill"][i])))
-        from manigraph._core import REWARD_TERMS
-
         info = {f"reward_{n}": float(v) for n, v in zip(REWARD_TERMS, j["terms"][i], strict=True)}
         info.update(
             changepoint_probability=float(j["changepoint_probability"][i]),

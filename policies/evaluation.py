@@ -138,8 +138,8 @@ def evaluate_policy(
     return ev
 
 
-def oracle_agreement(evaluations: list[PolicyEvaluation]) -> dict:
-    pairs = [p for e in evaluations for p in e.oracle_verdicts]
+def oracle_agreement(pairs: list[tuple[bool, bool]]) -> dict:
+    """How often the oracle's verdict (first) matches ground truth (second)."""
     agree = sum(int(o == t) for o, t in pairs)
     tp = sum(int(o and t) for o, t in pairs)
     fp = sum(int(o and not t) for o, t in pairs)
@@ -160,9 +160,8 @@ def mode_detection(graph: ManipulationGraph, train_states: list[str], train_labe
     had; a held-out exploration of that state counts as detected when the detector's verdict
     on it (the mean of its windows) is that mode.
     """
-    feats, skills, nominal, rows = held_out.per_exploration()
-    first = [int(np.flatnonzero(rows == i)[0]) for i in range(len(skills))]
-    states = [held_out.state[i] for i in first]
+    feats, skills, _, _ = held_out.per_exploration()
+    states = held_out.exploration_states()
     names = {}
     for m in range(graph.num_modes):
         members = [s for s, lab in zip(train_states, train_labels, strict=True) if lab == m]

@@ -39,10 +39,6 @@ class Watch:
         self.oracle = Oracle(graph, 1, cfg)
         self.oracle_graph = graph
         self.n_skills = graph.skill_graph.num_skills
-        self.goal_seen = False
-        self.failures_seen = 0
-        self.last: dict | None = None
-        self.modes: list[int] = []
         self.reached = False  # the current skill's success has been seen
         self.goal_skill = graph.goal_skill
         # The oracle's verdict on the task: the goal skill's success mode was the last mode
@@ -60,24 +56,12 @@ class Watch:
     def feed(self, frames: np.ndarray) -> dict:
         out = self.oracle.step(frames.reshape(1, -1, frames.shape[-1]))
         j = {k: v[0] for k, v in out.items()}
-        self.goal_seen |= bool(j["terms"][1] > 0)
-        self.failures_seen += int(j["failure"])
         self.reached |= bool(j["success"])
         if j["success"]:
             self.goal_held = self.skill == self.goal_skill
         elif j["failure"]:
             self.goal_held = False
-        self.modes.append(int(j["mode"]))
-        self.last = j
         return j
-
-    def belief(self) -> np.ndarray:
-        return self.last["belief"] if self.last is not None else np.zeros(self.oracle.num_modes)
-
-    def skill_onehot(self) -> np.ndarray:
-        v = np.zeros(self.n_skills)
-        v[self.skill] = 1.0
-        return v
 
 
 #: A recovery policy: observation -> action.

@@ -12,6 +12,7 @@ grasp demonstration by default) and compares the modalities.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -122,7 +123,7 @@ def pipeline(args: argparse.Namespace) -> int:
 
     options = RunOptions.quick(args.seed) if args.quick else RunOptions(seed=args.seed)
     if args.timesteps is not None:
-        options = RunOptions(**{**options.__dict__, "timesteps": args.timesteps})
+        options = dataclasses.replace(options, timesteps=args.timesteps)
     out = args.out or f"runs/{args.task}{'-quick' if args.quick else ''}"
     t0 = time.perf_counter()
     stage = "report" if args.command == "run" else args.command

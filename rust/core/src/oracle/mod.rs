@@ -73,7 +73,7 @@ pub enum Termination {
 }
 
 /// The oracle's settings.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OracleConfig {
     /// Frames of the window whose statistics are classified (must match mode discovery's).
@@ -301,11 +301,8 @@ impl Oracle {
                 / k;
             *s = pooled.sqrt().max(1e-9);
         }
-        let n = graph.skills.num_skills();
-        let distance = (0..n)
-            .map(|s| graph.distance_to_goal(s))
-            .collect::<Result<Vec<_>>>()?;
         let reach = reachability(&graph);
+        let distance = reach.iter().map(|row| row[graph.goal_skill]).collect();
         let mut oracle = Self {
             graph,
             config,
@@ -419,7 +416,7 @@ impl Oracle {
     }
 
     fn step_env(&mut self, env: usize, frames: &[f64]) -> Result<Judgement> {
-        let cfg = self.config.clone();
+        let cfg = self.config;
         let w = cfg.weights;
         let goal_skill = self.graph.goal_skill;
         let mut terms = RewardTerms::default();

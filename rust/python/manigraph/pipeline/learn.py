@@ -75,6 +75,11 @@ class ExplorationSet:
         first = np.array([np.flatnonzero(index == i)[0] for i in range(len(ids))])
         return feats, self.skill[first], self.nominal[first], index
 
+    def exploration_states(self) -> list[str]:
+        """The ground-truth state of each exploration, in ``per_exploration`` order."""
+        _, index = np.unique(self.exploration, return_inverse=True)
+        return [self.state[int(np.flatnonzero(index == i)[0])] for i in range(index.max() + 1)]
+
     def subset(self, mask: np.ndarray) -> ExplorationSet:
         return ExplorationSet(
             self.features[mask],

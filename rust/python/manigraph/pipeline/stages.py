@@ -85,6 +85,7 @@ class Run:
     def __init__(self, out: str | Path, task: str, options: RunOptions, show: bool = True):
         options.validate()
         self.out, self.options, self.show = Path(out), options, show
+        self._plan = None
         self.config = task_config(task)
         self.task = self.config.name
         self.out.mkdir(parents=True, exist_ok=True)
@@ -201,31 +202,28 @@ class Run:
         )
         return out
 
-    def skill_graph(self) -> tuple[SkillGraph, Any]:
+    def skill_graph(self) -> SkillGraph:
         from manigraph.pipeline.learn import skill_graph_from
 
         p = self.path("skill_graph.json")
+        if p.exists():
+            return SkillGraph.load(p)
         recs = self.demonstrations()
         cps = [np.asarray(c, dtype=int) for c in self.segmentation()["changepoints"]]
-        if p.exists():
-            from manigraph.skills import segment_table
-
-            table = segment_table(
-                [r.pose for r in recs], [r.actions for r in recs], [r.ft for r in recs], cps
-            )
-            return SkillGraph.load(p), table
         _say("clustering segment ends into a skill graph")
         graph, table = skill_graph_from(recs, cps, self.task, seed=self.options.seed)
         graph.save(p)
         from manigraph.pipeline.figures import plot_skill_graph
 
         plot_skill_graph(self.path("skill_graph.png"), graph, table)
-        return graph, table
+        return graph
 
     def plan(self):
         from manigraph.skills import replay_plan
 
-        return replay_plan(self.skill_graph()[0])
+        if self._plan is None:  # read on every evaluation: from the file once
+            self._plan = replay_plan(self.skill_graph())
+        return self._plan
 
     def explorations(self):
         from manigraph.pipeline.learn import ExplorationSet, explore_replays
@@ -265,7 +263,7 @@ class Run:
             return ManipulationGraph.load(p)
         train, _ = self.explorations()
         _say("discovering modes and building the manipulation graph")
-        sg, _ = self.skill_graph()
+        sg = self.skill_graph()
         g = manipulation_graph_from(sg, train, seed=self.options.seed)
         g.save(p)
         write_json(self.path("mode_labels.json"), [int(x) for x in g.labels])
@@ -329,25 +327,14 @@ class Run:
         ev = self._evaluate("rl", policy)
         base = self.baselines()
         rl = {**ev.to_mapping(), "oracle_verdicts": ev.oracle_verdicts}
-        from manigraph.policies.evaluation import PolicyEvaluation, Rate
-
-        evs = [
-            PolicyEvaluation(
-                n, Rate(0, 0), Rate(0, 0), oracle_verdicts=[tuple(v) for v in b["oracle_verdicts"]]
-            )
-            for n, b in base.items()
-            if n != "random"
-        ] + [ev]
+        pairs = [tuple(v) for n, b in base.items() if n != "random" for v in b["oracle_verdicts"]]
+        pairs += ev.oracle_verdicts
         train, held = self.explorations()
-        g = self.graph()
-        feats, skills, nominal, rows = train.per_exploration()
-        first = [int(np.flatnonzero(rows == i)[0]) for i in range(len(skills))]
-        states = [train.state[i] for i in first]
         labels = json.loads(self.path("mode_labels.json").read_text())
         out = {
             "rl": rl,
-            "oracle": oracle_agreement(evs),
-            "modes": mode_detection(g, states, labels, held),
+            "oracle": oracle_agreement(pairs),
+            "modes": mode_detection(self.graph(), train.exploration_states(), labels, held),
         }
         write_json(p, out)
         return out
@@ -356,7 +343,7 @@ class Run:
         from manigraph.pipeline.figures import plot_manipulation_graph, plot_rates, plot_similarity
 
         seg = self.segmentation()
-        sg, _ = self.skill_graph()
+        sg = self.skill_graph()
         g = self.graph()
         base, ev = self.baselines(), self.evaluate()
         policies = {
