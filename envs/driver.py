@@ -87,6 +87,15 @@ class Driver:
         ctl.grip = grip
         return frames
 
+    def skill_posture(self) -> dict:
+        """The grip, contact force and orientation the skill left the hand in when the agent
+        took over: a confirming exploration probes in them, as mode discovery explored."""
+        return {
+            "grip": self.start_grip.copy(),
+            "force": np.array([0.0, 0.0, -self.start_force]),
+            "orientation": self.start[3:].copy(),
+        }
+
     def observation(self, frames: np.ndarray, belief: np.ndarray, skill_onehot: np.ndarray):
         desc = _electrode_descriptor(frames)
         if self.baseline is None:

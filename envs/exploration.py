@@ -75,17 +75,33 @@ def execute(
     return SkillOutcome(skill.name, start_frame, episode.frames, bool(reached), attempts)
 
 
-def explore(episode: Episode, rotations: bool = False, duration: float = 0.25) -> tuple[int, int]:
+def explores_rotations(config) -> bool:
+    """Whether the task's explorations also turn about the palm normal (unscrewing)."""
+    return config.task == "unscrew"
+
+
+def explore(
+    episode: Episode,
+    rotations: bool = False,
+    duration: float = 0.25,
+    posture: dict | None = None,
+) -> tuple[int, int]:
     """The exploratory movements at the end of a skill; returns their frame range.
 
     After a moment at rest, each movement goes out by 5 mm along one end-effector axis (+ and
     -) and back, keeping the skill's grip and contact force, so the tactile signals show how the
-    contact state responds.
+    contact state responds. ``posture`` (keys ``grip``, ``force``, ``orientation``) replaces
+    the present grip, force and orientation, so that a probe after a recovery policy moved
+    explores as mode discovery did.
     """
     ctl = episode.controller
     home = ctl.pose.copy()
     grip, first = ctl.fingers.copy(), episode.frames
     force = (ctl.command[:3] - ctl.pose[:3]) * BASE_KP_LINEAR  # the overtravel the skill left
+    if posture is not None:
+        grip = np.asarray(posture.get("grip", grip), dtype=float)
+        force = np.asarray(posture.get("force", force), dtype=float)
+        home[3:] = posture.get("orientation", home[3:])
     # A moment at rest first: the contact state as it is, not only as it answers a movement
     # (an oracle judges both).
     episode.run(Motion("explore_rest", home, REST, grip, force))
@@ -99,3 +115,27 @@ def explore(episode: Episode, rotations: bool = False, duration: float = 0.25) -
         episode.run(Motion(f"explore_{k}", home + delta, duration, grip, force))
         episode.run(Motion(f"explore_{k}_back", home, duration, grip, force))
     return first, episode.frames
+
+
+def confirm_by_exploration(
+    oracle, index: int, episode: Episode, judgement: dict, posture: dict | None = None
+) -> dict:
+    """The oracle's ``verify`` handshake for environment ``index`` of a batch judgement.
+
+    When the judgement asks for it (a success mode was entered), runs the exploratory movements
+    of mode discovery in ``episode`` (in ``posture``: the skill's grip, force and orientation,
+    see :meth:`~manigraph.envs.driver.Driver.skill_posture`) and lets the oracle judge them
+    (``Oracle.confirm``); the exploration's reward terms are added to the step's and its
+    verdicts replace the step's. Returns ``judgement``, updated in place.
+    """
+    if not judgement["verify"][index]:
+        return judgement
+    rotations = explores_rotations(episode.config)
+    first, last = explore(episode, rotations=rotations, posture=posture)
+    confirmed = oracle.confirm(index, episode.oracle_frames(first, last))
+    for key, value in confirmed.items():
+        if key in ("reward", "terms"):
+            judgement[key][index] += value[0]
+        else:
+            judgement[key][index] = value[0]
+    return judgement

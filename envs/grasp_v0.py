@@ -44,14 +44,15 @@ class GraspEnv(OracleEnv):
     (half each).
 
     ## Episode End
-    Terminated when the oracle sees the start skill's success mode (recovery) or the goal
-    skill's (task). Truncated at ``max_episode_steps`` (80 for recovery, 400 for the task).
+    Terminated when the oracle sees the start skill's success mode (recovery; confirmed by
+    an exploration the step then runs, see ``OracleEnv``) or the goal skill's (task).
+    Truncated at ``max_episode_steps`` (80 for recovery, 400 for the task).
     ``info["ground_truth_task_success"]`` is the simulator's verdict, for evaluation only.
 
     ## Arguments
     ``kind`` ("recovery" or "task"), ``graph`` (a manipulation graph file of this task; default
     the bundled one), ``failure_case``, ``oracle`` (a dict of oracle settings: window, confirm,
-    hazard, force_limit, termination, advance, skip_ahead, weights), ``render_mode``
+    hazard, force_limit, termination, advance, skip_ahead, verify, weights), ``render_mode``
     ("rgb_array").
 
     ## Version History

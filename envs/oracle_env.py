@@ -6,7 +6,10 @@ Two kinds per task:
 ``"recovery"``
     Reset replays the skill graph, with the oracle as goal detector, under a perturbation of the
     task's failure case until a skill's goal is not detected: the episode starts there, in a
-    discovered failure mode, and terminates when the oracle sees that skill's success mode.
+    discovered failure mode, and terminates when the oracle sees that skill's success mode and
+    an exploration confirms it (the oracle's ``verify``: within that step the hand runs the
+    exploratory movements of mode discovery, which the oracle classifies; a state that only
+    looks like success, such as the peg hovering above the board, is rejected there).
 ``"task"``
     The whole task from the start, under a nominal or a perturbed world (half each); the oracle
     follows the graph and terminates at the goal skill's success mode.
@@ -28,6 +31,7 @@ from manigraph._core import REWARD_TERMS, GraphFileError, ManipulationGraph, Ora
 from manigraph.envs import failures
 from manigraph.envs.driver import ACTION_DIM, FRAMES_PER_STEP, OBS_CLIP, Driver, obs_dim
 from manigraph.envs.episodes import Episode, oracle_frame
+from manigraph.envs.exploration import confirm_by_exploration
 from manigraph.envs.tasks import TaskConfig, TaskConfigError
 
 KINDS = ("task", "recovery")
@@ -100,6 +104,7 @@ class OracleEnv(gym.Env):
         # A recovery may land in a later skill's success state (the peg found the groove and
         # dropped straight into the hole): that is a recovery too.
         cfg.setdefault("skip_ahead", kind == "recovery")
+        cfg.setdefault("verify", kind == "recovery")
         self.oracle_config = cfg
         self.oracle = Oracle(self.graph, 1, cfg)  # validates the config (ConfigError)
         self.observation_space = spaces.Box(
@@ -172,9 +177,13 @@ class OracleEnv(gym.Env):
             raise gym.error.ResetNeeded("call reset() before step()")
         return self.driver.act(a)
 
-    def judge(self, frames: np.ndarray, j: dict[str, np.ndarray], i: int = 0):
-        """Turns the oracle's judgement of this environment (index ``i`` of a batch) into
-        (observation, reward, terminated, info)."""
+    def judge(self, oracle: Oracle, frames: np.ndarray, j: dict[str, np.ndarray], i: int = 0):
+        """Turns ``oracle``'s judgement of this environment (index ``i`` of a batch), once an
+        exploration confirmed or rejected a success it asked about, into (observation, reward,
+        terminated, info)."""
+        if j["verify"][i]:
+            confirm_by_exploration(oracle, i, self.episode, j, self.driver.skill_posture())
+            frames = self.episode.oracle_frames(self.episode.frames - FRAMES_PER_STEP)
         self._belief = j["belief"][i]
         obs = self.driver.observation(frames, self._belief, self._onehot(int(j["skill"][i])))
         info = {f"reward_{n}": float(v) for n, v in zip(REWARD_TERMS, j["terms"][i], strict=True)}
@@ -209,7 +218,7 @@ class OracleEnv(gym.Env):
     def step(self, action):
         frames = self.apply(action)
         j = self.oracle.step(frames[None])
-        obs, reward, terminated, info = self.judge(frames, j)
+        obs, reward, terminated, info = self.judge(self.oracle, frames, j)
         return obs, reward, terminated, False, info
 
     def render(self):

@@ -58,7 +58,7 @@ class OracleVecEnv(VecEnv):
         j = self.oracle.step(frames)
         obs, rewards, dones, infos = [], np.zeros(self.num_envs), np.zeros(self.num_envs, bool), []
         for i, env in enumerate(self.envs):
-            o, r, terminated, info = env.judge(frames[i], j, i)
+            o, r, terminated, info = env.judge(self.oracle, frames[i], j, i)
             self._steps[i] += 1
             truncated = self._steps[i] >= self.max_episode_steps and not terminated
             info["TimeLimit.truncated"] = bool(truncated)

@@ -19,6 +19,7 @@ from manigraph._core import ManipulationGraph, Oracle
 from manigraph.envs.control import Motion
 from manigraph.envs.driver import FRAMES_PER_STEP, Driver
 from manigraph.envs.episodes import Episode, oracle_frame
+from manigraph.envs.exploration import confirm_by_exploration
 from manigraph.skills import PlannedSkill
 
 #: The goal is checked over the last part of a skill's motion: its success mode must be
@@ -69,7 +70,12 @@ Policy = Callable[[np.ndarray], np.ndarray]
 
 
 #: The recovery oracle's settings: as in the recovery environments.
-RECOVERY_ORACLE = {"termination": "skill_success", "advance": False, "skip_ahead": True}
+RECOVERY_ORACLE = {
+    "termination": "skill_success",
+    "advance": False,
+    "skip_ahead": True,
+    "verify": True,
+}
 
 
 def recover(
@@ -91,6 +97,12 @@ def recover(
         frames = driver.act(policy(obs))
         watch.feed(frames)
         j = rec.step(frames[None])
+        if j["verify"][0]:
+            start = episode.frames
+            confirm_by_exploration(rec, 0, episode, j, driver.skill_posture())
+            frames = episode.oracle_frames(start)
+            watch.feed(frames)
+            frames = frames[-FRAMES_PER_STEP:]
         if j["terminated"][0]:
             return True, int(j["skill"][0])
         obs = driver.observation(frames, j["belief"][0], np.eye(n_skills)[int(j["skill"][0])])

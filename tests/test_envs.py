@@ -114,3 +114,25 @@ def test_bundled_graphs_make_the_environments_work_out_of_the_box(env_id, kwargs
     assert env.observation_space.contains(obs)
     env.step(env.action_space.sample())
     env.close()
+
+
+def test_the_recovery_kind_ends_only_on_a_success_an_exploration_confirmed(graph_file):
+    """In the recovery kind the oracle asks for an exploration before it pays a success:
+    when the window verdict names the success mode, the step runs the exploratory movements
+    (several hundred frames) and ends the episode only if they show that mode. (The oracle's
+    own tests drive the confirmation both ways; random actions rarely reach the hole.)"""
+    env = make(graph_file).unwrapped
+    assert env.oracle_config["verify"] is True
+    rng = np.random.default_rng(0)
+    for seed in range(4):
+        env.reset(seed=seed)
+        for _ in range(80):
+            before = env.episode.frames
+            _, r, terminated, _, info = env.step(rng.uniform(-1, 1, 6).astype(np.float32))
+            if env.episode.frames - before > 100:
+                assert info["oracle_success"] == terminated
+            else:
+                assert not terminated, "a success without an exploration"
+            if terminated:
+                break
+    env.close()

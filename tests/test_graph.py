@@ -245,6 +245,8 @@ def test_bad_files(tmp_path, manipulation):
     doc = json.loads(text)
     doc["schema_version"] = 99
     cases["newer"] = (json.dumps(doc), "newer manigraph")
+    doc["schema_version"] = 1  # before mode envelopes and the exploration detector
+    cases["older"] = (json.dumps(doc), "learn the graph again")
     doc = json.loads(text)
     doc["data"]["skills"]["edges"][0]["to"] = 42
     cases["inconsistent"] = (json.dumps(doc), "missing skill")

@@ -119,3 +119,36 @@ def test_graph_with_other_features_is_refused():
     )
     with pytest.raises(ConfigError, match="window features"):
         Oracle(g, 1)
+
+
+def test_verify_pays_a_success_only_when_the_exploration_confirms_it(graph):
+    g, _, press = graph
+    cfg = {"termination": "skill_success", "verify": True}
+    oracle = Oracle(g, 1, cfg)
+    oracle.reset(0, press)
+    rng = np.random.default_rng(4)
+    with pytest.raises(ValueError, match="no success awaiting confirmation"):
+        oracle.confirm(0, frames_of(2.0, 40, rng))
+
+    def press_until_asked():
+        for _ in range(20):
+            out = oracle.step(frames_of(2.0, 5, rng)[None])
+            assert not out["terminated"][0] and out["terms"][0, 0] == 0.0
+            if out["verify"][0]:
+                return True
+        return False
+
+    assert press_until_asked() and oracle.pending(0)
+    with pytest.raises(ShapeError, match="at least 20 frames"):
+        oracle.confirm(0, frames_of(2.0, 5, rng))
+    # The exploration shows light contact: the press skill's failure, no success paid.
+    out = oracle.confirm(0, frames_of(1.0, 60, rng))
+    assert out["failure"][0] and not out["success"][0] and not out["terminated"][0]
+    assert out["reward"].shape == (1,) and out["reward"][0] < 0
+    assert not oracle.pending(0)
+    for _ in range(10):  # another mode in between, then the success state again
+        oracle.step(frames_of(1.0, 5, rng)[None])
+    assert press_until_asked()
+    out = oracle.confirm(0, frames_of(2.0, 60, rng))
+    assert out["success"][0] and out["terminated"][0]
+    assert out["terms"][0, REWARD_TERMS.index("success")] > 0

@@ -442,7 +442,7 @@ impl PyManipulationGraph {
                 let graph = match &detector {
                     None => core::ManipulationGraph::new(sg, set, &f, dim)?,
                     Some((df, dr)) => {
-                        core::ManipulationGraph::with_detector_rows(sg, set, df, dim, dr)?
+                        core::ManipulationGraph::with_detector_rows(sg, set, &f, df, dim, dr)?
                     }
                 };
                 Ok((graph, labels))
@@ -499,8 +499,15 @@ impl PyManipulationGraph {
     fn distance_to_goal(&self, skill: usize) -> PyResult<Option<usize>> {
         guarded(|| self.inner.distance_to_goal(skill))
     }
-    /// The detector's verdict on an exploration signal.
+    /// The verdict on an exploration signal (one per exploration, as modes were discovered
+    /// from), by the exploration detector.
     fn classify(&self, py: Python<'_>, x: &Bound<'_, PyAny>) -> PyResult<PyVerdict> {
+        let x = vector(py, "x", x)?;
+        Ok(guarded(|| self.inner.exploration_detector.classify(&x))?.into())
+    }
+    /// The verdict on one window of the signals, as the oracle judges online, by the window
+    /// detector (fitted on `detector_features` when the graph was built with them).
+    fn classify_window(&self, py: Python<'_>, x: &Bound<'_, PyAny>) -> PyResult<PyVerdict> {
         let x = vector(py, "x", x)?;
         Ok(guarded(|| self.inner.detector.classify(&x))?.into())
     }

@@ -34,8 +34,9 @@ pub struct PyOracle {
 #[pymethods]
 impl PyOracle {
     /// An oracle over `graph` for `num_envs` environments; `config` holds any of
-    /// `OracleConfig`'s fields (window, confirm, hazard, force_limit, termination, advance,
-    /// weights={success, goal, progress, failure, novel, force, time}).
+    /// `OracleConfig`'s fields (window, confirm, min_confidence, hazard, force_limit,
+    /// termination, advance, skip_ahead, verify, weights={success, goal, progress, failure,
+    /// novel, force, time}).
     #[new]
     #[pyo3(signature = (graph, num_envs=1, config=None))]
     fn new(
@@ -90,7 +91,8 @@ impl PyOracle {
     /// Consumes raw frames `(num_envs, frames_per_env, FRAME_DIM)` and returns, per
     /// environment, arrays: reward, terms (N, 7; order `REWARD_TERMS`), terminated,
     /// changepoint_probability, changepoint, mode (-1: none or novel), confidence, novel,
-    /// success, failure, skill, distance_to_goal (-1: unreachable), belief (N, num_modes).
+    /// success, failure, verify (a success awaits `confirm`), skill, distance_to_goal
+    /// (-1: unreachable), belief (N, num_modes).
     fn step<'py>(
         &mut self,
         py: Python<'py>,
@@ -110,41 +112,86 @@ impl PyOracle {
         }
         let inner = &mut self.inner;
         let out = py.detach(|| guarded(|| inner.step(&data, k)))?;
-        let m = self.inner.graph().modes.len();
-        let f64s = |f: &dyn Fn(&core::Judgement) -> f64| out.iter().map(f).collect::<Vec<f64>>();
-        let bools = |f: &dyn Fn(&core::Judgement) -> bool| out.iter().map(f).collect::<Vec<bool>>();
-        let ints = |f: &dyn Fn(&core::Judgement) -> i64| out.iter().map(f).collect::<Vec<i64>>();
-        let dict = PyDict::new(py);
-        dict.set_item("reward", f64s(&|j| j.reward()).into_pyarray(py))?;
-        let terms: Vec<f64> = out.iter().flat_map(|j| j.terms.as_array()).collect();
-        let terms = numpy::PyArray1::from_vec(py, terms).reshape([n, RewardTerms::NAMES.len()])?;
-        dict.set_item("terms", terms)?;
-        dict.set_item("terminated", bools(&|j| j.terminated).into_pyarray(py))?;
-        dict.set_item(
-            "changepoint_probability",
-            f64s(&|j| j.changepoint_probability).into_pyarray(py),
-        )?;
-        dict.set_item("changepoint", bools(&|j| j.changepoint).into_pyarray(py))?;
-        dict.set_item(
-            "mode",
-            ints(&|j| j.mode.map_or(-1, |v| v as i64)).into_pyarray(py),
-        )?;
-        dict.set_item("confidence", f64s(&|j| j.confidence).into_pyarray(py))?;
-        dict.set_item("novel", bools(&|j| j.novel).into_pyarray(py))?;
-        dict.set_item("success", bools(&|j| j.success).into_pyarray(py))?;
-        dict.set_item("failure", bools(&|j| j.failure).into_pyarray(py))?;
-        dict.set_item("skill", ints(&|j| j.skill as i64).into_pyarray(py))?;
-        dict.set_item(
-            "distance_to_goal",
-            ints(&|j| j.distance_to_goal.map_or(-1, |v| v as i64)).into_pyarray(py),
-        )?;
-        let belief: Vec<f64> = out.iter().flat_map(|j| j.belief.iter().copied()).collect();
-        dict.set_item(
-            "belief",
-            numpy::PyArray1::from_vec(py, belief).reshape([n, m])?,
-        )?;
-        Ok(dict)
+        judgements(py, &out, self.inner.graph().modes.len())
     }
+
+    /// Whether `env` awaits an exploration that confirms a success (`confirm`).
+    fn pending(&self, env: usize) -> PyResult<bool> {
+        guarded(|| self.inner.pending(env))
+    }
+
+    /// Judges the exploration frames `(T, FRAME_DIM)` that `env` ran after a step whose
+    /// `verify` was set (config `verify=True`): the success is paid only when the exploration
+    /// shows its mode. Returns the keys of `step`, for that one environment (arrays of length 1).
+    fn confirm<'py>(
+        &mut self,
+        py: Python<'py>,
+        env: usize,
+        frames: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let (data, _rows, cols) = matrix(py, "frames", frames)?;
+        check_frame_width(cols)?;
+        let inner = &mut self.inner;
+        let out = py.detach(|| guarded(|| inner.confirm(env, &data)))?;
+        judgements(py, &[out], self.inner.graph().modes.len())
+    }
+}
+
+fn check_frame_width(cols: usize) -> PyResult<()> {
+    if cols != features::FRAME_DIM {
+        return Err(to_py(Error::shape(
+            "frames",
+            format!(
+                "(T, {}) (F/T 6, 19 electrodes per finger, tool height)",
+                features::FRAME_DIM
+            ),
+            format!("(T, {cols})"),
+        )));
+    }
+    Ok(())
+}
+
+/// The judgements of `n` environments as a dict of arrays (leading dimension `n`).
+fn judgements<'py>(
+    py: Python<'py>,
+    out: &[core::Judgement],
+    num_modes: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    let n = out.len();
+    let f64s = |f: &dyn Fn(&core::Judgement) -> f64| out.iter().map(f).collect::<Vec<f64>>();
+    let bools = |f: &dyn Fn(&core::Judgement) -> bool| out.iter().map(f).collect::<Vec<bool>>();
+    let ints = |f: &dyn Fn(&core::Judgement) -> i64| out.iter().map(f).collect::<Vec<i64>>();
+    let dict = PyDict::new(py);
+    dict.set_item("reward", f64s(&|j| j.reward()).into_pyarray(py))?;
+    let terms: Vec<f64> = out.iter().flat_map(|j| j.terms.as_array()).collect();
+    let terms = numpy::PyArray1::from_vec(py, terms).reshape([n, RewardTerms::NAMES.len()])?;
+    dict.set_item("terms", terms)?;
+    dict.set_item("terminated", bools(&|j| j.terminated).into_pyarray(py))?;
+    dict.set_item(
+        "changepoint_probability",
+        f64s(&|j| j.changepoint_probability).into_pyarray(py),
+    )?;
+    dict.set_item("changepoint", bools(&|j| j.changepoint).into_pyarray(py))?;
+    dict.set_item(
+        "mode",
+        ints(&|j| j.mode.map_or(-1, |v| v as i64)).into_pyarray(py),
+    )?;
+    dict.set_item("confidence", f64s(&|j| j.confidence).into_pyarray(py))?;
+    dict.set_item("novel", bools(&|j| j.novel).into_pyarray(py))?;
+    dict.set_item("success", bools(&|j| j.success).into_pyarray(py))?;
+    dict.set_item("failure", bools(&|j| j.failure).into_pyarray(py))?;
+    dict.set_item("verify", bools(&|j| j.verify).into_pyarray(py))?;
+    dict.set_item("skill", ints(&|j| j.skill as i64).into_pyarray(py))?;
+    dict.set_item(
+        "distance_to_goal",
+        ints(&|j| j.distance_to_goal.map_or(-1, |v| v as i64)).into_pyarray(py),
+    )?;
+    let belief: Vec<f64> = out.iter().flat_map(|j| j.belief.iter().copied()).collect();
+    dict.set_item(
+        "belief",
+        numpy::PyArray1::from_vec(py, belief).reshape([n, num_modes])?,
+    )?;
+    Ok(dict)
 }
 
 /// Mode features (rows of FEATURE_DIM) of windows of `window` frames, `stride` apart, over raw
@@ -158,16 +205,7 @@ fn window_features<'py>(
     stride: usize,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (data, _rows, cols) = matrix(py, "frames", frames)?;
-    if cols != features::FRAME_DIM {
-        return Err(to_py(Error::shape(
-            "frames",
-            format!(
-                "(T, {}) (F/T 6, 19 electrodes per finger, tool height)",
-                features::FRAME_DIM
-            ),
-            format!("(T, {cols})"),
-        )));
-    }
+    check_frame_width(cols)?;
     let out = py.detach(|| guarded(|| features::window_features(&data, window, stride)))?;
     let rows = out.len() / features::FEATURE_DIM;
     numpy::PyArray1::from_vec(py, out).reshape([rows, features::FEATURE_DIM])

@@ -1,7 +1,7 @@
 //! The graph file format: versioned JSON, validated on load, written atomically.
 //!
 //! ```json
-//! {"format": "manigraph", "schema_version": 1, "task": "grasp",
+//! {"format": "manigraph", "schema_version": 2, "task": "grasp",
 //!  "kind": "manipulation_graph", "data": { ... }}
 //! ```
 //! `kind` is `skill_graph`, `manipulation_graph` or `mode_detector`; `data` holds the object
@@ -21,7 +21,9 @@ use super::modes::ModeDetector;
 use super::skill::SkillGraph;
 
 pub const FORMAT: &str = "manigraph";
-pub const SCHEMA_VERSION: u32 = 1;
+/// 2: mode models carry per-feature envelopes (`feature_limits`); manipulation graphs an
+/// `exploration_detector` besides the online one.
+pub const SCHEMA_VERSION: u32 = 2;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", content = "data", rename_all = "snake_case")]
@@ -104,7 +106,10 @@ pub fn from_json(text: &str, origin: &Path) -> Result<(String, Document)> {
         Some(v) => {
             return Err(file_error(
                 origin,
-                format!("schema {v} is older than any this manigraph reads ({SCHEMA_VERSION})"),
+                format!(
+                    "schema {v} is older than any this manigraph reads ({SCHEMA_VERSION}): \
+                     learn the graph again (`manigraph graph TASK`)"
+                ),
             ));
         }
         None => return Err(file_error(origin, "no schema_version")),
@@ -214,8 +219,17 @@ fn validate_detector(d: &ModeDetector) -> std::result::Result<(), String> {
         check(m.variance.iter().all(|v| v.is_finite() && *v > 0.0), || {
             format!("mode model {i} has a variance that is not finite and positive")
         })?;
+        check(m.feature_limits.len() == d.dim, || {
+            format!(
+                "mode model {i} has {} feature limits, the detector {} features",
+                m.feature_limits.len(),
+                d.dim
+            )
+        })?;
         check(
-            m.mean.iter().all(|v| v.is_finite()) && m.novelty_threshold.is_finite(),
+            m.mean.iter().all(|v| v.is_finite())
+                && m.novelty_threshold.is_finite()
+                && m.feature_limits.iter().all(|v| v.is_finite()),
             || format!("mode model {i} has non-finite values"),
         )?;
     }
@@ -229,6 +243,12 @@ fn validate(doc: &Document) -> std::result::Result<(), String> {
         Document::ManipulationGraph(m) => {
             validate_skill_graph(&m.skills)?;
             validate_detector(&m.detector)?;
+            validate_detector(&m.exploration_detector)?;
+            check(
+                m.exploration_detector.models.len() == m.detector.models.len()
+                    && m.exploration_detector.dim == m.detector.dim,
+                || "the exploration and window detectors disagree on modes or features".into(),
+            )?;
             let (n, k) = (m.skills.nodes.len(), m.modes.len());
             check(m.detector.models.len() == k, || {
                 format!("{k} modes but {} mode models", m.detector.models.len())
@@ -278,14 +298,24 @@ mod tests {
     }
 
     #[test]
-    fn round_trip_is_exact_and_newer_schemas_are_refused() {
+    fn round_trip_is_exact_and_other_schemas_are_refused() {
         let doc = Document::SkillGraph(graph());
         let text = to_json("t", &doc).unwrap();
         let (task, back) = from_json(&text, Path::new("mem")).unwrap();
         assert_eq!((task.as_str(), &back), ("t", &doc));
-        let newer = text.replace("\"schema_version\": 1", "\"schema_version\": 2");
+        let ours = format!("\"schema_version\": {SCHEMA_VERSION}");
+        let newer = text.replace(
+            &ours,
+            &format!("\"schema_version\": {}", SCHEMA_VERSION + 1),
+        );
         let err = from_json(&newer, Path::new("mem")).unwrap_err();
         assert!(err.to_string().contains("newer manigraph"), "{err}");
+        let older = text.replace(
+            &ours,
+            &format!("\"schema_version\": {}", SCHEMA_VERSION - 1),
+        );
+        let err = from_json(&older, Path::new("mem")).unwrap_err();
+        assert!(err.to_string().contains("learn the graph again"), "{err}");
         let truncated = &text[..text.len() / 3];
         assert!(matches!(
             from_json(truncated, Path::new("mem")),

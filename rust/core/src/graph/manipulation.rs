@@ -11,6 +11,10 @@ use crate::error::{Error, Result};
 use super::modes::{Mode, ModeDetector, ModeKind, ModeSet, Verdict};
 use super::skill::SkillGraph;
 
+/// The exploration detector's variance is at least this share of the window detector's
+/// (a third of its standard deviation).
+pub const EXPLORATION_VARIANCE_SHARE: f64 = 1.0 / 9.0;
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ManipulationGraph {
     pub skills: SkillGraph,
@@ -19,7 +23,13 @@ pub struct ManipulationGraph {
     pub failure_modes: Vec<Vec<usize>>,
     /// The task's goal: the skill demonstrations most often end with.
     pub goal_skill: usize,
+    /// The detector of the short windows an oracle judges online, while the robot moves.
     pub detector: ModeDetector,
+    /// The detector of whole explorations, one signal each as modes were discovered from: it
+    /// judges end-of-skill explorations (mode detection, 000 §III-D) and an oracle's
+    /// confirmations. An exploration's mean spreads far less than a window, so this one is the
+    /// stricter judge of the two.
+    pub exploration_detector: ModeDetector,
 }
 
 /// How one end-of-skill signal reads against the graph.
@@ -35,12 +45,18 @@ pub struct Outcome {
 impl ManipulationGraph {
     /// Joins a skill graph with the modes discovered after its replays; `features` are the
     /// explorations' signals the modes were learned from (row-major `n x dim`).
+    /// Both detectors are fitted on these signals.
     pub fn new(skills: SkillGraph, modes: ModeSet, features: &[f64], dim: usize) -> Result<Self> {
         let detector = ModeDetector::fit(features, dim, &modes.labels)?;
-        Self::assemble(skills, modes, detector)
+        Self::assemble(skills, modes, detector.clone(), detector)
     }
 
-    fn assemble(skills: SkillGraph, modes: ModeSet, detector: ModeDetector) -> Result<Self> {
+    fn assemble(
+        skills: SkillGraph,
+        modes: ModeSet,
+        detector: ModeDetector,
+        exploration_detector: ModeDetector,
+    ) -> Result<Self> {
         if modes.success_mode.len() != skills.num_skills() {
             return Err(Error::invalid(
                 "modes",
@@ -66,17 +82,19 @@ impl ManipulationGraph {
             failure_modes: modes.failure_modes,
             goal_skill,
             detector,
+            exploration_detector,
         })
     }
 
-    /// Like [`Self::new`], with the detector fitted on other rows than the modes were
+    /// Like [`Self::new`], with the online detector fitted on other rows than the modes were
     /// discovered from: `detector_features` (row-major `m x dim`), each row belonging to the
     /// exploration `detector_rows[i]` and so to its mode. Modes are discovered from one row per
-    /// exploration (000 §III-D); the detector then learns the spread of the short windows the
-    /// oracle judges online.
+    /// exploration, `features` (000 §III-D), which also fit the exploration detector; the
+    /// online detector learns the spread of the short windows the oracle judges.
     pub fn with_detector_rows(
         skills: SkillGraph,
         modes: ModeSet,
+        features: &[f64],
         detector_features: &[f64],
         dim: usize,
         detector_rows: &[usize],
@@ -90,7 +108,15 @@ impl ManipulationGraph {
         }
         let labels: Vec<usize> = detector_rows.iter().map(|&e| modes.labels[e]).collect();
         let detector = ModeDetector::fit(detector_features, dim, &labels)?;
-        Self::assemble(skills, modes, detector)
+        // Explorations of one mode in simulation agree more closely than executions on a
+        // robot (or under a recovery policy's own grip and force) do: their spread is floored
+        // at a share of the windows'.
+        let floor: Vec<f64> = (0..dim)
+            .map(|j| EXPLORATION_VARIANCE_SHARE * detector.models[0].variance[j])
+            .collect();
+        let exploration_detector =
+            ModeDetector::fit_with_floor(features, dim, &modes.labels, Some(&floor))?;
+        Self::assemble(skills, modes, detector, exploration_detector)
     }
 
     fn check_mode(&self, mode: usize) -> Result<()> {
@@ -149,7 +175,7 @@ impl ManipulationGraph {
     /// Reads an end-of-skill exploration signal against the skill's modes.
     pub fn judge(&self, skill: usize, features: &[f64]) -> Result<Outcome> {
         self.skills.check_skill(skill)?;
-        let verdict = self.detector.classify(features)?;
+        let verdict = self.exploration_detector.classify(features)?;
         let success = verdict.mode.is_some() && verdict.mode == self.success_mode[skill];
         Ok(Outcome {
             verdict,

@@ -220,6 +220,9 @@ pub struct ModeModel {
     pub variance: Vec<f64>,
     /// Distances above this (per feature, squared, variance-scaled) are novel for this mode.
     pub novelty_threshold: f64,
+    /// Per feature, the largest standardised deviation `|x - mean| / sqrt(variance)` that is
+    /// still this mode: the envelope of its training signals.
+    pub feature_limits: Vec<f64>,
 }
 
 /// The verdict on one exploration.
@@ -237,13 +240,21 @@ pub struct Verdict {
 }
 
 /// Recognises modes: a Gaussian per mode with one diagonal covariance pooled over all modes,
-/// and a novelty threshold per mode learned from the training data.
+/// and novelty tests per mode learned from the training data.
 ///
-/// Novelty rule: with `d` the mean squared standardised distance of a signal to a mode, a
-/// signal is novel when `d` to its nearest mode exceeds `NOVELTY_MARGIN` times the largest
-/// `d` of that mode's own training signals (at least `MIN_THRESHOLD`). The papers' missed
-/// detections came from failure modes absent in training; this flags them instead of forcing
-/// a wrong label.
+/// Novelty rule, two tests; a signal is novel for its nearest mode when either fails:
+/// - with `d` the mean squared standardised distance of a signal to a mode, `d` exceeds
+///   `NOVELTY_MARGIN` times the largest `d` of that mode's own training signals (at least
+///   `MIN_THRESHOLD`);
+/// - one feature alone lies outside the mode's envelope: its standardised deviation exceeds
+///   `ENVELOPE_MARGIN` times the largest one of the mode's training signals on that feature (at
+///   least `MIN_FEATURE_LIMIT`). The mean over features dilutes one deviating feature; the
+///   envelope does not: with no contact force, the peg hovering 4 mm above the board differs
+///   from the peg in the hole's mouth by its height alone (5 standard deviations, but a mean
+///   distance of 2.3, well inside the first test).
+///
+/// The papers' missed detections came from failure modes absent in training; these flag them
+/// instead of forcing a wrong label.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ModeDetector {
     pub dim: usize,
@@ -256,11 +267,34 @@ pub const NOVELTY_MARGIN: f64 = 2.0;
 /// "hovering above the board".
 pub const VARIANCE_FLOOR: f64 = 1e-3;
 pub const MIN_THRESHOLD: f64 = 1.0;
+pub const ENVELOPE_MARGIN: f64 = 2.0;
+/// Standard deviations (of the pooled variance) any mode's envelope allows at least.
+pub const MIN_FEATURE_LIMIT: f64 = 3.0;
 
 impl ModeDetector {
     /// Fits on labelled exploration features (row-major `n x dim`).
     pub fn fit(features: &[f64], dim: usize, labels: &[usize]) -> Result<Self> {
+        Self::fit_with_floor(features, dim, labels, None)
+    }
+
+    /// Like [`Self::fit`], with the pooled variance of feature `j` at least `min_variance[j]`
+    /// (a spread the training signals are known to understate).
+    pub fn fit_with_floor(
+        features: &[f64],
+        dim: usize,
+        labels: &[usize],
+        min_variance: Option<&[f64]>,
+    ) -> Result<Self> {
         check_features(features, dim, labels.len())?;
+        if let Some(m) = min_variance
+            && m.len() != dim
+        {
+            return Err(Error::shape(
+                "min_variance",
+                format!("{dim} values"),
+                format!("{} values", m.len()),
+            ));
+        }
         let k = labels.iter().max().map_or(0, |m| m + 1);
         // Variance floor: a fraction of each feature's overall variance, so a mode whose
         // training signals agree exactly on a feature does not become infinitely strict.
@@ -296,6 +330,7 @@ impl ModeDetector {
                 mean,
                 variance,
                 novelty_threshold: 0.0,
+                feature_limits: Vec::new(),
             };
             models.push((model, rows));
         }
@@ -305,11 +340,12 @@ impl ModeDetector {
         let total: f64 = models.iter().map(|(_, r)| r.len() as f64).sum();
         let pooled: Vec<f64> = (0..dim)
             .map(|j| {
-                models
+                let pooled = models
                     .iter()
                     .map(|(m, r)| m.variance[j] * r.len() as f64)
                     .sum::<f64>()
-                    / total
+                    / total;
+                pooled.max(min_variance.map_or(0.0, |m| m[j]))
             })
             .collect();
         let models = models
@@ -318,6 +354,15 @@ impl ModeDetector {
                 model.variance = pooled.clone();
                 let worst = rows.iter().map(|r| distance(&model, r)).fold(0.0, f64::max);
                 model.novelty_threshold = (NOVELTY_MARGIN * worst).max(MIN_THRESHOLD);
+                model.feature_limits = (0..dim)
+                    .map(|j| {
+                        let widest = rows
+                            .iter()
+                            .map(|r| deviation(&model, r, j))
+                            .fold(0.0, f64::max);
+                        (ENVELOPE_MARGIN * widest).max(MIN_FEATURE_LIMIT)
+                    })
+                    .collect();
                 model
             })
             .collect();
@@ -346,8 +391,43 @@ impl ModeDetector {
         out
     }
 
-    /// Classifies one exploration signal.
-    pub fn classify(&self, x: &[f64]) -> Result<Verdict> {
+    /// Classifies one signal on the features `subset` only (indices into the `dim` features):
+    /// nearest mode, posterior and the envelope test over those features (the mean-distance
+    /// test's thresholds belong to all features, so it is left out).
+    pub fn classify_on(&self, x: &[f64], subset: &[usize]) -> Result<Verdict> {
+        self.check_signal(x)?;
+        if let Some(&j) = subset.iter().find(|&&j| j >= self.dim) {
+            return Err(Error::invalid(
+                "subset",
+                j,
+                format!("features are 0..{}", self.dim),
+            ));
+        }
+        let dist = |m: &ModeModel| {
+            subset
+                .iter()
+                .map(|&j| deviation(m, x, j).powi(2))
+                .sum::<f64>()
+                / subset.len().max(1) as f64
+        };
+        let d: Vec<f64> = self.models.iter().map(dist).collect();
+        let log_lik: Vec<f64> = self
+            .models
+            .iter()
+            .zip(&d)
+            .map(|(m, di)| {
+                -0.5 * (di * subset.len() as f64
+                    + subset.iter().map(|&j| m.variance[j].ln()).sum::<f64>())
+            })
+            .collect();
+        self.verdict(&d, &log_lik, |m| {
+            subset
+                .iter()
+                .any(|&j| deviation(m, x, j) > m.feature_limits[j])
+        })
+    }
+
+    fn check_signal(&self, x: &[f64]) -> Result<()> {
         if x.len() != self.dim {
             return Err(Error::shape(
                 "x",
@@ -355,14 +435,39 @@ impl ModeDetector {
                 format!("{} features", x.len()),
             ));
         }
-        check_finite("x", x, self.dim, 0)?;
-        let d: Vec<f64> = self.models.iter().map(|m| distance(m, x)).collect();
+        check_finite("x", x, self.dim, 0)
+    }
+
+    /// The verdict from distances and log-likelihoods per model; `novel_for` tests the nearest.
+    fn verdict(
+        &self,
+        d: &[f64],
+        log_lik: &[f64],
+        novel_for: impl Fn(&ModeModel) -> bool,
+    ) -> Result<Verdict> {
         let nearest = (0..d.len())
             .min_by(|&a, &b| d[a].total_cmp(&d[b]))
             .ok_or_else(|| Error::Empty {
                 name: "detector".into(),
                 what: "the set of modes".into(),
             })?;
+        let best = log_lik.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let z: f64 = log_lik.iter().map(|l| (l - best).exp()).sum();
+        let confidence = (log_lik[nearest] - best).exp() / z;
+        let novel = novel_for(&self.models[nearest]);
+        Ok(Verdict {
+            mode: (!novel).then_some(self.models[nearest].mode),
+            nearest: self.models[nearest].mode,
+            confidence,
+            novel,
+            distance: d[nearest],
+        })
+    }
+
+    /// Classifies one exploration signal.
+    pub fn classify(&self, x: &[f64]) -> Result<Verdict> {
+        self.check_signal(x)?;
+        let d: Vec<f64> = self.models.iter().map(|m| distance(m, x)).collect();
         // Posterior over modes from the per-mode Gaussian log-likelihoods (equal priors).
         let log_lik: Vec<f64> = self
             .models
@@ -372,18 +477,17 @@ impl ModeDetector {
                 -0.5 * (di * self.dim as f64 + m.variance.iter().map(|v| v.ln()).sum::<f64>())
             })
             .collect();
-        let best = log_lik.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let z: f64 = log_lik.iter().map(|l| (l - best).exp()).sum();
-        let confidence = (log_lik[nearest] - best).exp() / z;
-        let novel = d[nearest] > self.models[nearest].novelty_threshold;
-        Ok(Verdict {
-            mode: (!novel).then_some(self.models[nearest].mode),
-            nearest: self.models[nearest].mode,
-            confidence,
-            novel,
-            distance: d[nearest],
+        let nearest_d = d.iter().copied().fold(f64::INFINITY, f64::min);
+        self.verdict(&d, &log_lik, |m| {
+            nearest_d > m.novelty_threshold
+                || (0..self.dim).any(|j| deviation(m, x, j) > m.feature_limits[j])
         })
     }
+}
+
+/// Standardised deviation of feature `j` of `x` from the mode's mean.
+fn deviation(model: &ModeModel, x: &[f64], j: usize) -> f64 {
+    (x[j] - model.mean[j]).abs() / model.variance[j].sqrt()
 }
 
 fn distance(model: &ModeModel, x: &[f64]) -> f64 {
@@ -454,5 +558,39 @@ mod tests {
         let far = det.classify(&[10.0, 10.0, 10.0]).unwrap();
         assert!(far.novel && far.mode.is_none());
         assert!(matches!(det.classify(&[0.0; 2]), Err(Error::Shape { .. })));
+    }
+
+    #[test]
+    fn one_feature_outside_the_envelope_is_novel() {
+        // Two modes over 11 features that differ in the first one; a signal like mode 0 in
+        // all features but the last, which lies 5 standard deviations away, is still close on
+        // average (mean distance 25 / 11 < the first test's threshold) but novel.
+        let mut rng = SplitMix64::new(5);
+        let mut centre = [0.0; 11];
+        let mut f = cloud(&centre, 20, &mut rng);
+        centre[0] = 5.0;
+        f.extend(cloud(&centre, 20, &mut rng));
+        let labels: Vec<usize> = (0..40).map(|i| i / 20).collect();
+        let det = ModeDetector::fit(&f, 11, &labels).unwrap();
+        let sd = det.models[0].variance[10].sqrt();
+        let mut x = [0.0; 11];
+        assert_eq!(det.classify(&x).unwrap().mode, Some(0));
+        x[10] = 5.0 * sd;
+        let v = det.classify(&x).unwrap();
+        assert!(v.distance < det.models[0].novelty_threshold, "{v:?}");
+        assert!(v.novel && v.mode.is_none(), "{v:?}");
+        // Judged on the other features only, the signal is mode 0.
+        let others: Vec<usize> = (0..10).collect();
+        assert_eq!(det.classify_on(&x, &others).unwrap().mode, Some(0));
+        assert!(det.classify_on(&x, &[3, 10]).unwrap().novel);
+        assert!(det.classify_on(&x, &[11]).is_err());
+        x[10] = 2.0 * sd;
+        assert_eq!(det.classify(&x).unwrap().mode, Some(0));
+        // A variance floor widens the envelope: the same signal 5 sd away is mode 0 again.
+        let floor = vec![4.0 * sd * sd; 11];
+        let wide = ModeDetector::fit_with_floor(&f, 11, &labels, Some(&floor)).unwrap();
+        x[10] = 5.0 * sd;
+        assert_eq!(wide.classify(&x).unwrap().mode, Some(0));
+        assert!(ModeDetector::fit_with_floor(&f, 11, &labels, Some(&[1.0])).is_err());
     }
 }

@@ -33,6 +33,10 @@ pub const DESCRIPTOR_DIM: usize = WRENCH_DIM + 2 * FINGERS + 1;
 /// measures how the hand moves more than what it touches, and a resting hand pressing on the
 /// board then read as the peg at the bottom of the hole, which a policy learned to exploit.)
 pub const FEATURE_DIM: usize = DESCRIPTOR_DIM;
+/// The features of the held object's contact with the world, which exploratory movements probe:
+/// the wrench (`0..WRENCH_DIM`) and the tool height (last). The electrodes mostly read the
+/// grasp, which a recovery policy's own grip and pushing change.
+pub const WORLD_CONTACT_FEATURES: [usize; WRENCH_DIM + 1] = [0, 1, 2, 3, FEATURE_DIM - 1];
 
 /// The descriptor of one raw frame (`FRAME_DIM` values).
 pub fn descriptor(frame: &[f64]) -> [f64; DESCRIPTOR_DIM] {

@@ -13,6 +13,19 @@
 //! changepoint trims the window to the frames after it, so a judgement never mixes two contact
 //! states; it waits until the window has refilled.
 //!
+//! # Confirming a success by exploration (`verify`)
+//! A sliding window sees the contact state while the robot moves, and a few signals can look
+//! alike in states a robot tells apart only by probing: the peg hovering just above the board
+//! and the peg in the hole's mouth both show no force. With `verify`, entering a success mode
+//! pays nothing yet: the judgement asks for an exploration (`verify` is set), the environment
+//! runs the exploratory movements of mode discovery (000 §III-D) and hands their frames to
+//! [`Oracle::confirm`], which classifies them as mode discovery saw them (the mean of their
+//! window features, read by the graph's exploration detector on the features of the object's
+//! contact with the world, [`features::WORLD_CONTACT_FEATURES`]) and pays the success only when
+//! the exploration shows that success mode; otherwise
+//! the exploration's mode is entered (a failure, or novel). A rejected success is asked about
+//! again only after another mode was entered in between.
+//!
 //! # Reward (weights in [`RewardWeights`], all configurable)
 //! - `success`: the success mode of the current skill is entered (with `skip_ahead`, also that of
 //!   a skill further along the graph, which the oracle then moves to; with `advance` it goes on
@@ -94,6 +107,8 @@ pub struct OracleConfig {
     /// there). Off by default: a state that looks like a later skill's success can also be a
     /// state no skill was explored in.
     pub skip_ahead: bool,
+    /// Pay a success only after an exploration confirms it (see the module documentation).
+    pub verify: bool,
     pub weights: RewardWeights,
 }
 
@@ -108,6 +123,7 @@ impl Default for OracleConfig {
             termination: Termination::Goal,
             advance: true,
             skip_ahead: false,
+            verify: false,
             weights: RewardWeights::default(),
         }
     }
@@ -211,6 +227,9 @@ pub struct Judgement {
     pub success: bool,
     /// A mode other than the current skill's success mode was entered during the call.
     pub failure: bool,
+    /// A success mode was entered and awaits an exploration ([`Oracle::confirm`]); with
+    /// `verify` only.
+    pub verify: bool,
     /// The skill the environment is at after the call (its graph position).
     pub skill: usize,
     pub distance_to_goal: Option<usize>,
@@ -237,6 +256,8 @@ struct Tracker {
     belief: Vec<f64>,
     last: (Option<usize>, f64, bool),
     done: bool,
+    /// With `verify`: the skill whose success mode was entered and awaits confirmation.
+    pending: Option<usize>,
 }
 
 /// The batched oracle over one manipulation graph.
@@ -340,6 +361,7 @@ impl Oracle {
             belief: vec![1.0 / k.max(1) as f64; k],
             last: (None, 0.0, false),
             done: false,
+            pending: None,
         })
     }
 
@@ -386,6 +408,7 @@ impl Oracle {
         t.skill = skill;
         t.entered = None;
         t.streak = (None, 0);
+        t.pending = None;
         Ok(())
     }
 
@@ -418,7 +441,6 @@ impl Oracle {
     fn step_env(&mut self, env: usize, frames: &[f64]) -> Result<Judgement> {
         let cfg = self.config;
         let w = cfg.weights;
-        let goal_skill = self.graph.goal_skill;
         let mut terms = RewardTerms::default();
         let (mut success, mut failure, mut changepoint) = (false, false, false);
         let mut cp_max: f64 = 0.0;
@@ -444,7 +466,7 @@ impl Oracle {
                 t.window.keep_last(keep);
                 t.streak = (None, 0);
             }
-            if terminated || !t.window.is_full() {
+            if terminated || t.pending.is_some() || !t.window.is_full() {
                 continue;
             }
             let x = t.window.features().expect("window is full");
@@ -465,86 +487,194 @@ impl Oracle {
             }
             t.entered = key;
             let skill = t.skill;
-            // The mode is a success when it is the success mode of this skill or of one further
-            // along the graph (a recovery may skip ahead, e.g. drop straight into the hole).
-            let reached = key.flatten().and_then(|m| {
-                (0..self.graph.skills.num_skills())
-                    .filter(|&s| self.graph.success_mode[s] == Some(m))
-                    .filter(|&s| s == skill || cfg.skip_ahead)
-                    .filter_map(|s| self.reach[skill][s].map(|d| (d, s)))
-                    .min()
-            });
             match key.flatten() {
-                Some(_) if reached.is_some() => {
-                    let (_, at) = reached.expect("checked");
-                    success = true;
-                    terms.success += w.success;
-                    if let (Some(b), Some(a)) = (self.distance[skill], self.distance[at])
-                        && a < b
-                    {
-                        terms.progress += w.progress * (b - a) as f64;
+                Some(m) => match self.success_of(skill, m) {
+                    Some(at) if cfg.verify => {
+                        // Judging waits for the exploration; the frames still feed the detector.
+                        self.envs[env].pending = Some(at);
                     }
-                    if at == goal_skill {
-                        terms.goal += w.goal;
-                        if cfg.termination == Termination::Goal {
-                            terminated = true;
-                        }
+                    Some(at) => {
+                        success = true;
+                        terminated |= self.succeed(env, at, &mut terms)?;
                     }
-                    if cfg.termination == Termination::SkillSuccess {
-                        terminated = true;
+                    None => {
+                        failure = true;
+                        terms.failure += w.failure;
                     }
-                    let mut now = at;
-                    if cfg.advance && !terminated {
-                        // Move on to the most probable next skill after the one reached.
-                        let next = self
-                            .graph
-                            .next_skills(at)?
-                            .into_iter()
-                            .max_by(|a, b| a.1.total_cmp(&b.1).then(b.0.cmp(&a.0)));
-                        if let Some((next, _)) = next {
-                            if let (Some(b), Some(a)) = (self.distance[at], self.distance[next])
-                                && a < b
-                            {
-                                terms.progress += w.progress * (b - a) as f64;
-                            }
-                            now = next;
-                        }
-                    }
-                    let t = &mut self.envs[env];
-                    if now != skill {
-                        t.skill = now;
-                        t.entered = None;
-                        t.streak = (None, 0);
-                    }
-                }
-                Some(_) => {
-                    failure = true;
-                    terms.failure += w.failure;
-                }
+                },
                 None => terms.novel += w.novel,
             }
         }
         terms.force = w.force * force_excess / n_frames.max(1) as f64;
         terms.time = w.time;
+        Ok(self.judgement(
+            env,
+            terms,
+            terminated,
+            success,
+            failure,
+            (cp_max, changepoint),
+        ))
+    }
+
+    /// The skill whose success mode `mode` is, seen from `skill`: that skill itself, or with
+    /// `skip_ahead` the nearest one further along the graph (a recovery may skip ahead, e.g.
+    /// the peg drops straight into the hole).
+    fn success_of(&self, skill: usize, mode: usize) -> Option<usize> {
+        (0..self.graph.skills.num_skills())
+            .filter(|&s| self.graph.success_mode[s] == Some(mode))
+            .filter(|&s| s == skill || self.config.skip_ahead)
+            .filter_map(|s| self.reach[skill][s].map(|d| (d, s)))
+            .min()
+            .map(|(_, s)| s)
+    }
+
+    /// Pays the success of skill `at` for `env` and moves it on; returns whether the episode
+    /// terminates.
+    fn succeed(&mut self, env: usize, at: usize, terms: &mut RewardTerms) -> Result<bool> {
+        let cfg = self.config;
+        let w = cfg.weights;
+        let skill = self.envs[env].skill;
+        let mut terminated = false;
+        terms.success += w.success;
+        if let (Some(b), Some(a)) = (self.distance[skill], self.distance[at])
+            && a < b
+        {
+            terms.progress += w.progress * (b - a) as f64;
+        }
+        if at == self.graph.goal_skill {
+            terms.goal += w.goal;
+            terminated |= cfg.termination == Termination::Goal;
+        }
+        terminated |= cfg.termination == Termination::SkillSuccess;
+        let mut now = at;
+        if cfg.advance && !terminated {
+            // Move on to the most probable next skill after the one reached.
+            let next = self
+                .graph
+                .next_skills(at)?
+                .into_iter()
+                .max_by(|a, b| a.1.total_cmp(&b.1).then(b.0.cmp(&a.0)));
+            if let Some((next, _)) = next {
+                if let (Some(b), Some(a)) = (self.distance[at], self.distance[next])
+                    && a < b
+                {
+                    terms.progress += w.progress * (b - a) as f64;
+                }
+                now = next;
+            }
+        }
+        let t = &mut self.envs[env];
+        if now != skill {
+            t.skill = now;
+            t.entered = None;
+            t.streak = (None, 0);
+        }
+        Ok(terminated)
+    }
+
+    /// Whether `env` awaits an exploration to confirm a success ([`Self::confirm`]).
+    pub fn pending(&self, env: usize) -> Result<bool> {
+        self.check_env(env)?;
+        Ok(self.envs[env].pending.is_some())
+    }
+
+    /// Judges the exploration `frames` (row-major `n x FRAME_DIM`, at least one window) that
+    /// `env` ran after a judgement with `verify` set: the success is paid when the exploration
+    /// shows its mode, otherwise the exploration's mode (or novelty) is entered instead.
+    pub fn confirm(&mut self, env: usize, frames: &[f64]) -> Result<Judgement> {
+        self.check_env(env)?;
+        let Some(at) = self.envs[env].pending else {
+            return Err(Error::invalid(
+                "env",
+                env,
+                "has no success awaiting confirmation: call confirm only after a judgement \
+                 with verify set",
+            ));
+        };
+        let rows = check_frames("frames", frames)?;
+        let window = self.config.window;
+        if rows < window {
+            return Err(Error::shape(
+                "frames",
+                format!("an exploration of at least {window} frames (one window)"),
+                format!("{rows} frames"),
+            ));
+        }
+        // As mode discovery saw explorations: the mean of half-overlapping windows.
+        let windows = features::window_features(frames, window, (window / 2).max(1))?;
+        let n = windows.len() / FEATURE_DIM;
+        let mut x = [0.0; FEATURE_DIM];
+        for row in windows.chunks_exact(FEATURE_DIM) {
+            for (xj, v) in x.iter_mut().zip(row) {
+                *xj += v / n as f64;
+            }
+        }
+        let verdict = self
+            .graph
+            .exploration_detector
+            .classify_on(&x, &features::WORLD_CONTACT_FEATURES)?;
+        let w = self.config.weights;
+        let mut terms = RewardTerms::default();
+        let (mut success, mut failure, mut terminated) = (false, false, false);
+        let skill = self.envs[env].skill;
+        {
+            let t = &mut self.envs[env];
+            t.pending = None;
+            t.belief = self.graph.exploration_detector.posterior(&x);
+            t.last = (verdict.mode, verdict.confidence, verdict.novel);
+            // The window restarts after the exploration; the success mode stays "entered", so
+            // a rejected success is asked about again only after another mode.
+            t.window.clear();
+            t.streak = (None, 0);
+        }
+        let shows = verdict
+            .mode
+            .filter(|_| verdict.confidence >= self.config.min_confidence);
+        match shows {
+            Some(m) if self.success_of(skill, m) == Some(at) => {
+                success = true;
+                terminated = self.succeed(env, at, &mut terms)?;
+            }
+            Some(_) => {
+                failure = true;
+                terms.failure += w.failure;
+            }
+            None => terms.novel += w.novel,
+        }
+        terms.time = w.time;
+        Ok(self.judgement(env, terms, terminated, success, failure, (0.0, false)))
+    }
+
+    fn judgement(
+        &mut self,
+        env: usize,
+        mut terms: RewardTerms,
+        terminated: bool,
+        success: bool,
+        failure: bool,
+        (changepoint_probability, changepoint): (f64, bool),
+    ) -> Judgement {
         let t = &mut self.envs[env];
         if t.done {
             terms = RewardTerms::default();
         }
-        t.done = terminated;
-        Ok(Judgement {
+        t.done |= terminated;
+        Judgement {
             terms,
-            terminated,
-            changepoint_probability: cp_max,
+            terminated: t.done,
+            changepoint_probability,
             changepoint,
             mode: t.last.0,
             confidence: t.last.1,
             novel: t.last.2,
             success,
             failure,
+            verify: t.pending.is_some(),
             skill: t.skill,
             distance_to_goal: self.distance[t.skill],
             belief: t.belief.clone(),
-        })
+        }
     }
 }
 
@@ -709,5 +839,52 @@ mod tests {
             ..OracleConfig::default()
         };
         assert!(Oracle::new(g, bad, 1).is_err());
+    }
+
+    #[test]
+    fn verify_pays_a_success_only_when_the_exploration_shows_it() {
+        let g = graph();
+        let goal = g.goal_skill;
+        let config = OracleConfig {
+            termination: Termination::SkillSuccess,
+            verify: true,
+            ..OracleConfig::default()
+        };
+        let mut o = Oracle::new(g, config, 1).unwrap();
+        o.reset(0, Some(goal)).unwrap();
+        let mut rng = SplitMix64::new(11);
+        assert!(matches!(
+            o.confirm(0, &batch(&[2.0], 40, &mut rng)),
+            Err(Error::InvalidParameter { .. })
+        ));
+        // Steps in the success state until the oracle asks for an exploration.
+        let until_verify = |o: &mut Oracle, rng: &mut SplitMix64| {
+            for _ in 0..20 {
+                let j = o.step(&batch(&[2.0], 5, rng), 5).unwrap().remove(0);
+                assert!(!j.terminated && j.terms.success == 0.0);
+                if j.verify {
+                    return true;
+                }
+            }
+            false
+        };
+        assert!(until_verify(&mut o, &mut rng));
+        assert!(o.pending(0).unwrap());
+        assert!(matches!(
+            o.confirm(0, &batch(&[2.0], 5, &mut rng)),
+            Err(Error::Shape { .. })
+        ));
+        // The exploration shows light contact: a failure, not the success.
+        let j = o.confirm(0, &batch(&[1.0], 40, &mut rng)).unwrap();
+        assert!(!j.success && j.failure && !j.terminated && !j.verify);
+        assert!(j.terms.failure < 0.0 && j.terms.success == 0.0);
+        // The same success verdict is not asked about again until another mode came between.
+        assert!(!until_verify(&mut o, &mut rng));
+        for _ in 0..10 {
+            o.step(&batch(&[1.0], 5, &mut rng), 5).unwrap();
+        }
+        assert!(until_verify(&mut o, &mut rng));
+        let j = o.confirm(0, &batch(&[2.0], 40, &mut rng)).unwrap();
+        assert!(j.success && j.terminated && j.terms.success > 0.0);
     }
 }

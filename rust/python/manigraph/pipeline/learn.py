@@ -13,7 +13,7 @@ import numpy as np
 from manigraph._core import ManipulationGraph, SkillGraph, window_features
 from manigraph.envs import failures
 from manigraph.envs.episodes import Episode, Recording, demonstrate
-from manigraph.envs.exploration import explore
+from manigraph.envs.exploration import explore, explores_rotations
 from manigraph.envs.tasks import NOMINAL, TaskConfig
 from manigraph.progress import progress
 from manigraph.segmentation import SegmentationConfig, segment
@@ -140,7 +140,7 @@ def explore_replays(
         "exploration": [],
     }
     states: list[str] = []
-    rotations = config.task == "unscrew"
+    rotations = explores_rotations(config)
     runs = [(True, k) for k in range(n_nominal)] + [(False, k) for k in range(n_perturbed)]
     for execution, (is_nominal, k) in enumerate(
         progress(runs, "replays with exploration", enabled=show)

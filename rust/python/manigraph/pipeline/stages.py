@@ -437,7 +437,10 @@ def render_markdown(r: dict) -> str:
         "",
         "## Policies (task success, ground truth, 95% Wilson intervals)",
         "",
-        "| policy | nominal | perturbed | recovery from failure starts |",
+        "The last column is the oracle's own count: recoveries it confirmed by exploration",
+        "after a failure start; the perturbed column is what ground truth says of the task.",
+        "",
+        "| policy | nominal | perturbed | oracle: recovered from failure starts |",
         "|---|---|---|---|",
     ]
     for n, p in r["policies"].items():
