@@ -39,6 +39,8 @@ KINDS = ("task", "recovery")
 FAILURE_TRIES = 5
 #: Retries (+1 N each) of the replay that leads to a failure start.
 START_RETRIES = 2
+#: Reward weights of the recovery kind that differ from the oracle's defaults.
+RECOVERY_WEIGHTS = {"failure": 0.0, "novel": 0.0}
 #: Actions may stray this far outside [-1, 1] (float32 rounding) before they are refused.
 ACTION_TOLERANCE = 1e-5
 
@@ -105,6 +107,11 @@ class OracleEnv(gym.Env):
         # dropped straight into the hole): that is a recovery too.
         cfg.setdefault("skip_ahead", kind == "recovery")
         cfg.setdefault("verify", kind == "recovery")
+        if kind == "recovery":
+            # A recovery starts in a failure mode and passes through states no exploration saw
+            # (the groove's edge, the hole's rim): paying for entering them taught PPO to stay
+            # put (oracle successes fell from 4-5% of episodes to 0% within 15k steps).
+            cfg["weights"] = {**RECOVERY_WEIGHTS, **cfg.get("weights", {})}
         self.oracle_config = cfg
         self.oracle = Oracle(self.graph, 1, cfg)  # validates the config (ConfigError)
         self.observation_space = spaces.Box(

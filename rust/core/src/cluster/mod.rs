@@ -1,6 +1,7 @@
 //! Clustering for skills and modes: spectral clustering and the k-means it ends with.
 
 mod kmeans;
+mod krylov;
 mod spectral;
 
 pub use kmeans::{canonical, kmeans};

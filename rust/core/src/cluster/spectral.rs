@@ -10,11 +10,17 @@ use crate::special::exp_nonpositive;
 
 use super::kmeans::kmeans;
 
-// The eigenpairs come from faer's full self-adjoint decomposition. faer 0.24's partial
-// (Lanczos) solver was faster at n = 1000 (13 ms against 168 ms) but never returned on the
-// exploration windows of the peg task (1044 points in tight, nearly duplicated clusters): on a
-// Krylov breakdown its reorthogonalisation loops forever on the vanishing residual, and neither
-// a random start nor fewer restarts avoided it. A clustering that may hang is worse than a slow one.
+// The eigenpairs of large components come from manigraph's own block Krylov solver
+// ([`super::krylov`]), with the full self-adjoint decomposition as the fallback when its Ritz
+// pairs have not converged. faer 0.24's partial (Lanczos) solver was fast too but never
+// returned on the exploration windows of the peg task (1044 points in tight, nearly duplicated
+// clusters): on a Krylov breakdown its reorthogonalisation loops forever on the vanishing
+// residual. The block solver has a fixed size limit and drops vanishing vectors instead.
+
+/// Components at least this large try the block Krylov solver first.
+const PARTIAL_MIN: usize = 200;
+/// Residual norm within which Ritz pairs count as converged (it bounds each eigenvalue's error).
+const RITZ_TOLERANCE: f64 = 1e-6;
 
 /// Options of [`spectral_clustering`]; `Default` gives the documented defaults.
 #[derive(Debug, Clone, PartialEq)]
@@ -313,7 +319,14 @@ fn spectrum(a: &Mat<f64>, m: usize) -> Result<Spectrum> {
         let s = members.len();
         let matrix = Mat::<f64>::from_fn(s, s, |i, j| a[(members[i], members[j])]);
         let want = m.min(s);
-        let (values, vectors) = {
+        let partial = if s >= PARTIAL_MIN {
+            super::krylov::top_eigenpairs(&matrix, want, RITZ_TOLERANCE, s as u64)
+        } else {
+            None
+        };
+        let (values, vectors) = if let Some((values, vectors)) = partial {
+            (values, Some(vectors))
+        } else {
             let mut all =
                 matrix
                     .self_adjoint_eigenvalues(Side::Lower)
