@@ -75,6 +75,13 @@ def execute(
     return SkillOutcome(skill.name, start_frame, episode.frames, bool(reached), attempts)
 
 
+#: A probe's next skill stops once the wrist force exceeds this (N). Blocked (the peg resting
+#: beside the hole), the position-controlled motion would press ever harder and push the peg
+#: through the pinch grasp (it slips from about 8 N) until the hand stands where it would with
+#: the peg in the hole: a slipped grasp the electrodes do not show.
+PROBE_FORCE_LIMIT = 6.0
+
+
 def explores_rotations(config) -> bool:
     """Whether the task's explorations also turn about the palm normal (unscrewing)."""
     return config.task == "unscrew"
@@ -118,21 +125,40 @@ def explore(
 
 
 def confirm_by_exploration(
-    oracle, index: int, episode: Episode, judgement: dict, posture: dict | None = None
+    oracle,
+    index: int,
+    episode: Episode,
+    judgement: dict,
+    posture: dict | None = None,
+    plan: list | None = None,
 ) -> dict:
     """The oracle's ``verify`` handshake for environment ``index`` of a batch judgement.
 
-    When the judgement asks for it (a success mode was entered), runs the exploratory movements
-    of mode discovery in ``episode`` (in ``posture``: the skill's grip, force and orientation,
-    see :meth:`~manigraph.envs.driver.Driver.skill_posture`) and lets the oracle judge them
-    (``Oracle.confirm``); the exploration's reward terms are added to the step's and its
-    verdicts replace the step's. Returns ``judgement``, updated in place.
+    When the judgement asks for it (a success mode was entered), probes the state and lets the
+    oracle judge the probe (``Oracle.confirm``): when ``plan`` (the replay plan, a list of
+    :class:`~manigraph.skills.PlannedSkill`) has a skill after the pending one, that next skill
+    runs open loop from here and the exploratory movements follow in its posture, as mode
+    discovery explored after it; a state that only looked like success (the peg hovering
+    above the board, or resting in the groove beside the hole) then ends in one of the next
+    skill's failure modes. Otherwise the explorations run here, in ``posture`` (the skill's
+    grip, force and orientation, see :meth:`~manigraph.envs.driver.Driver.skill_posture`).
+    The probe's reward terms are added to the step's and its verdicts replace the step's.
+    Returns ``judgement``, updated in place.
     """
     if not judgement["verify"][index]:
         return judgement
+    pending = oracle.pending_skill(index)
+    shown = None
+    order = [p.skill for p in plan] if plan else []
+    if pending in order and order.index(pending) + 1 < len(order):
+        this, after = plan[order.index(pending)], plan[order.index(pending) + 1]
+        target = episode.controller.pose + (after.target - this.target)
+        motion = Motion(f"confirm_{after.skill}", target, after.duration, after.grip)
+        episode.run(motion, lambda f: float(np.linalg.norm(f.ft[:3])) > PROBE_FORCE_LIMIT)
+        shown, posture = after.skill, None
     rotations = explores_rotations(episode.config)
     first, last = explore(episode, rotations=rotations, posture=posture)
-    confirmed = oracle.confirm(index, episode.oracle_frames(first, last))
+    confirmed = oracle.confirm(index, episode.oracle_frames(first, last), shown)
     for key, value in confirmed.items():
         if key in ("reward", "terms"):
             judgement[key][index] += value[0]

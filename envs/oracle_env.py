@@ -189,7 +189,8 @@ class OracleEnv(gym.Env):
         exploration confirmed or rejected a success it asked about, into (observation, reward,
         terminated, info)."""
         if j["verify"][i]:
-            confirm_by_exploration(oracle, i, self.episode, j, self.driver.skill_posture())
+            posture = self.driver.skill_posture()
+            confirm_by_exploration(oracle, i, self.episode, j, posture, self.plan)
             frames = self.episode.oracle_frames(self.episode.frames - FRAMES_PER_STEP)
         self._belief = j["belief"][i]
         obs = self.driver.observation(frames, self._belief, self._onehot(int(j["skill"][i])))

@@ -79,10 +79,16 @@ RECOVERY_ORACLE = {
 
 
 def recover(
-    episode: Episode, watch: Watch, skill: int, policy: Policy, max_steps: int
+    episode: Episode,
+    watch: Watch,
+    skill: int,
+    policy: Policy,
+    max_steps: int,
+    plan: list[PlannedSkill] | None = None,
 ) -> tuple[bool, int]:
     """Lets ``policy`` act, as in a recovery environment, until the oracle sees the success of
-    ``skill`` or of a later skill; returns whether it did and the skill reached."""
+    ``skill`` or of a later skill, confirmed by a probe (with ``plan``: the next planned skill,
+    then explorations); returns whether it did and the skill reached."""
     rec = Oracle(watch.oracle_graph, 1, RECOVERY_ORACLE)
     rec.reset(0, skill)
     driver = Driver(episode)
@@ -99,7 +105,7 @@ def recover(
         j = rec.step(frames[None])
         if j["verify"][0]:
             start = episode.frames
-            confirm_by_exploration(rec, 0, episode, j, driver.skill_posture())
+            confirm_by_exploration(rec, 0, episode, j, driver.skill_posture(), plan)
             frames = episode.oracle_frames(start)
             watch.feed(frames)
             frames = frames[-FRAMES_PER_STEP:]
@@ -191,7 +197,7 @@ class GraphReplay:
                     break
                 if self.recovery is not None:
                     run.recovered, reached = recover(
-                        episode, watch, ps.skill, self.recovery, self.recovery_steps
+                        episode, watch, ps.skill, self.recovery, self.recovery_steps, self.plan
                     )
                     run.end_frame = episode.frames
                     if run.recovered:

@@ -136,3 +136,44 @@ def test_the_recovery_kind_ends_only_on_a_success_an_exploration_confirmed(graph
             if terminated:
                 break
     env.close()
+
+
+def scripted_groove_run(env, seed: int, along: float, release: bool):
+    """Steered by ground truth (test harness only): across the board until the peg drops into
+    the groove, then ``along`` it (+: toward the hole), releasing the force if ``release``."""
+    env.reset(seed=seed)
+    ep, in_groove, probes = env.episode, False, 0
+    y0 = ep.sim.data.site_xpos[ep.task.tip][1]
+    for _ in range(80):
+        if ep.contact_state()["groove_entry"] and not in_groove:
+            in_groove = True  # stop pulling across: command the hand back over the peg
+            env.driver.offset[1] = ep.sim.data.site_xpos[ep.task.tip][1] - y0
+        a = [along, 0, 0, 0, -1.0 if release else 0, 0] if in_groove else [0, 0.5, 0, 0, 0.2, 0]
+        before = ep.frames
+        _, _, terminated, _, info = env.step(np.array(a, np.float32))
+        probes += int(ep.frames - before > 100)
+        if terminated:
+            break
+    return terminated, info, probes
+
+
+def test_a_true_recovery_is_confirmed_and_ends_with_the_peg_in_the_hole():
+    """Across into the groove and along it to the hole: the oracle's probe (the insert skill,
+    then explorations) confirms it, and the peg ends at the hole's bottom."""
+    env = gym.make("manigraph/PegInHoleRecovery-v0").unwrapped  # the bundled graph
+    for seed in (2000, 2001):
+        terminated, info, _ = scripted_groove_run(env, seed, along=0.15, release=False)
+        assert terminated and info["oracle_success"], f"seed {seed}: not confirmed"
+        assert info["ground_truth_task_success"], f"seed {seed}: the peg is not in the hole"
+    env.close()
+
+
+def test_resting_in_the_groove_away_from_the_hole_is_not_a_recovery():
+    """Into the groove, then away from the hole with the force released: signals much like the
+    hole's mouth (no force, the tool low); the probe's insert is blocked and the oracle must
+    not end the episode."""
+    env = gym.make("manigraph/PegInHoleRecovery-v0").unwrapped
+    for seed in (2000, 2001):
+        terminated, info, probes = scripted_groove_run(env, seed, along=-0.15, release=True)
+        assert not terminated and not info["ground_truth_task_success"]
+    env.close()

@@ -152,3 +152,20 @@ def test_verify_pays_a_success_only_when_the_exploration_confirms_it(graph):
     out = oracle.confirm(0, frames_of(2.0, 60, rng))
     assert out["success"][0] and out["terminated"][0]
     assert out["terms"][0, REWARD_TERMS.index("success")] > 0
+
+
+def test_a_success_can_be_confirmed_by_the_next_skill(graph):
+    g, reach, press = graph
+    oracle = Oracle(g, 1, {"termination": "skill_success", "verify": True})
+    oracle.reset(0, reach)
+    rng = np.random.default_rng(5)
+    assert oracle.pending_skill(0) is None
+    for _ in range(20):
+        if oracle.step(frames_of(1.0, 5, rng)[None])["verify"][0]:
+            break
+    assert oracle.pending_skill(0) == reach
+    with pytest.raises(ValueError, match="follows it in the graph"):
+        oracle.confirm(0, frames_of(2.0, 60, rng), shown=reach + press + 5)
+    # The environment ran the press skill and explored: its success mode shows.
+    out = oracle.confirm(0, frames_of(2.0, 60, rng), shown=press)
+    assert out["success"][0] and out["terminated"][0] and out["skill"][0] == press

@@ -120,19 +120,28 @@ impl PyOracle {
         guarded(|| self.inner.pending(env))
     }
 
+    /// The skill whose success `env` awaits confirmation of (None: nothing pending).
+    fn pending_skill(&self, env: usize) -> PyResult<Option<usize>> {
+        guarded(|| self.inner.pending_skill(env))
+    }
+
     /// Judges the exploration frames `(T, FRAME_DIM)` that `env` ran after a step whose
     /// `verify` was set (config `verify=True`): the success is paid only when the exploration
-    /// shows its mode. Returns the keys of `step`, for that one environment (arrays of length 1).
+    /// shows the success mode of `shown` (default: the pending skill; or a skill that follows it,
+    /// run before exploring). Returns the keys of `step`, for that one environment (arrays of
+    /// length 1).
+    #[pyo3(signature = (env, frames, shown=None))]
     fn confirm<'py>(
         &mut self,
         py: Python<'py>,
         env: usize,
         frames: &Bound<'py, PyAny>,
+        shown: Option<usize>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let (data, _rows, cols) = matrix(py, "frames", frames)?;
         check_frame_width(cols)?;
         let inner = &mut self.inner;
-        let out = py.detach(|| guarded(|| inner.confirm(env, &data)))?;
+        let out = py.detach(|| guarded(|| inner.confirm(env, &data, shown)))?;
         judgements(py, &[out], self.inner.graph().modes.len())
     }
 }

@@ -19,10 +19,13 @@
 //! and the peg in the hole's mouth both show no force. With `verify`, entering a success mode
 //! pays nothing yet: the judgement asks for an exploration (`verify` is set), the environment
 //! runs the exploratory movements of mode discovery (000 §III-D) and hands their frames to
-//! [`Oracle::confirm`], which classifies them as mode discovery saw them (the mean of their
-//! window features, read by the graph's exploration detector on the features of the object's
+//! [`Oracle::confirm`]. Where the graph has a skill after the pending one, the probe runs that
+//! skill first: a real success is one the next skill builds on, and a state that only looked
+//! like it (the peg hovering above the board, or resting in the groove beside the hole) ends
+//! in one of the next skill's failure modes. The oracle classifies the exploration as mode
+//! discovery saw them (the mean of their window features, on the features of the object's
 //! contact with the world, [`features::WORLD_CONTACT_FEATURES`]) and pays the success only when
-//! the exploration shows that success mode; otherwise
+//! it shows the expected success mode; otherwise
 //! the exploration's mode is entered (a failure, or novel). A rejected success is asked about
 //! again only after another mode was entered in between.
 //!
@@ -579,10 +582,26 @@ impl Oracle {
         Ok(self.envs[env].pending.is_some())
     }
 
+    /// The skill whose success `env` awaits confirmation of, if any.
+    pub fn pending_skill(&self, env: usize) -> Result<Option<usize>> {
+        self.check_env(env)?;
+        Ok(self.envs[env].pending)
+    }
+
     /// Judges the exploration `frames` (row-major `n x FRAME_DIM`, at least one window) that
     /// `env` ran after a judgement with `verify` set: the success is paid when the exploration
-    /// shows its mode, otherwise the exploration's mode (or novelty) is entered instead.
-    pub fn confirm(&mut self, env: usize, frames: &[f64]) -> Result<Judgement> {
+    /// shows the success mode of `shown`, otherwise the exploration's mode (or novelty) is
+    /// entered instead. `shown` is the pending skill itself (None), or a skill that follows it
+    /// in the graph when the environment ran that next skill before exploring: a success is
+    /// real when the next skill can build on it (000 §III-E's transitions), and the next
+    /// skill's failure modes are what a state that only looked like success leads to. On
+    /// success the environment is at `shown` afterwards.
+    pub fn confirm(
+        &mut self,
+        env: usize,
+        frames: &[f64],
+        shown: Option<usize>,
+    ) -> Result<Judgement> {
         self.check_env(env)?;
         let Some(at) = self.envs[env].pending else {
             return Err(Error::invalid(
@@ -592,6 +611,21 @@ impl Oracle {
                  with verify set",
             ));
         };
+        let shown = shown.unwrap_or(at);
+        if shown != at
+            && !self
+                .graph
+                .skills
+                .edges
+                .iter()
+                .any(|e| e.from == at && e.to == shown)
+        {
+            return Err(Error::invalid(
+                "shown",
+                shown,
+                format!("must be the pending skill {at} or a skill that follows it in the graph"),
+            ));
+        }
         let rows = check_frames("frames", frames)?;
         let window = self.config.window;
         if rows < window {
@@ -610,18 +644,19 @@ impl Oracle {
                 *xj += v / n as f64;
             }
         }
+        // The window detector's spread: the probe's own force and grasp vary with where the
+        // policy left the hand, more than the explorations of mode discovery did.
         let verdict = self
             .graph
-            .exploration_detector
+            .detector
             .classify_on(&x, &features::WORLD_CONTACT_FEATURES)?;
         let w = self.config.weights;
         let mut terms = RewardTerms::default();
         let (mut success, mut failure, mut terminated) = (false, false, false);
-        let skill = self.envs[env].skill;
         {
             let t = &mut self.envs[env];
             t.pending = None;
-            t.belief = self.graph.exploration_detector.posterior(&x);
+            t.belief = self.graph.detector.posterior(&x);
             t.last = (verdict.mode, verdict.confidence, verdict.novel);
             // The window restarts after the exploration; the success mode stays "entered", so
             // a rejected success is asked about again only after another mode.
@@ -632,9 +667,10 @@ impl Oracle {
             .mode
             .filter(|_| verdict.confidence >= self.config.min_confidence);
         match shows {
-            Some(m) if self.success_of(skill, m) == Some(at) => {
+            Some(m) if self.graph.success_mode[shown] == Some(m) => {
                 success = true;
                 terminated = self.succeed(env, at, &mut terms)?;
+                self.envs[env].skill = shown;
             }
             Some(_) => {
                 failure = true;
@@ -854,7 +890,7 @@ mod tests {
         o.reset(0, Some(goal)).unwrap();
         let mut rng = SplitMix64::new(11);
         assert!(matches!(
-            o.confirm(0, &batch(&[2.0], 40, &mut rng)),
+            o.confirm(0, &batch(&[2.0], 40, &mut rng), None),
             Err(Error::InvalidParameter { .. })
         ));
         // Steps in the success state until the oracle asks for an exploration.
@@ -871,11 +907,11 @@ mod tests {
         assert!(until_verify(&mut o, &mut rng));
         assert!(o.pending(0).unwrap());
         assert!(matches!(
-            o.confirm(0, &batch(&[2.0], 5, &mut rng)),
+            o.confirm(0, &batch(&[2.0], 5, &mut rng), None),
             Err(Error::Shape { .. })
         ));
         // The exploration shows light contact: a failure, not the success.
-        let j = o.confirm(0, &batch(&[1.0], 40, &mut rng)).unwrap();
+        let j = o.confirm(0, &batch(&[1.0], 40, &mut rng), None).unwrap();
         assert!(!j.success && j.failure && !j.terminated && !j.verify);
         assert!(j.terms.failure < 0.0 && j.terms.success == 0.0);
         // The same success verdict is not asked about again until another mode came between.
@@ -884,7 +920,41 @@ mod tests {
             o.step(&batch(&[1.0], 5, &mut rng), 5).unwrap();
         }
         assert!(until_verify(&mut o, &mut rng));
-        let j = o.confirm(0, &batch(&[2.0], 40, &mut rng)).unwrap();
+        let j = o.confirm(0, &batch(&[2.0], 40, &mut rng), None).unwrap();
         assert!(j.success && j.terminated && j.terms.success > 0.0);
+    }
+
+    #[test]
+    fn a_success_is_confirmed_by_the_next_skill_building_on_it() {
+        let g = graph();
+        let start = g.skills.start_skill();
+        let goal = g.goal_skill;
+        let config = OracleConfig {
+            termination: Termination::SkillSuccess,
+            verify: true,
+            ..OracleConfig::default()
+        };
+        let mut o = Oracle::new(g, config, 1).unwrap();
+        o.reset(0, Some(start)).unwrap();
+        let mut rng = SplitMix64::new(13);
+        let mut asked = false;
+        for _ in 0..20 {
+            if o.step(&batch(&[1.0], 5, &mut rng), 5).unwrap()[0].verify {
+                asked = true;
+                break;
+            }
+        }
+        assert!(asked && o.pending_skill(0).unwrap() == Some(start));
+        // Only the pending skill or one that follows it can be shown.
+        assert!(matches!(
+            o.confirm(0, &batch(&[2.0], 40, &mut rng), Some(99)),
+            Err(Error::InvalidParameter { .. })
+        ));
+        // The next skill (press) ran and its exploration shows its success: confirmed, and the
+        // environment is at the press skill now.
+        let j = o
+            .confirm(0, &batch(&[2.0], 40, &mut rng), Some(goal))
+            .unwrap();
+        assert!(j.success && j.terminated && j.skill == goal);
     }
 }
