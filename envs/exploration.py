@@ -124,7 +124,7 @@ def explore(
     return first, episode.frames
 
 
-def confirm_by_exploration(
+def confirm_by_probe(
     oracle,
     index: int,
     episode: Episode,

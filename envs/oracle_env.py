@@ -7,9 +7,10 @@ Two kinds per task:
     Reset replays the skill graph, with the oracle as goal detector, under a perturbation of the
     task's failure case until a skill's goal is not detected: the episode starts there, in a
     discovered failure mode, and terminates when the oracle sees that skill's success mode and
-    an exploration confirms it (the oracle's ``verify``: within that step the hand runs the
-    exploratory movements of mode discovery, which the oracle classifies; a state that only
-    looks like success, such as the peg hovering above the board, is rejected there).
+    a probe confirms it (the oracle's ``verify``: within that step the hand runs the graph's
+    next skill and the exploratory movements of mode discovery, which the oracle classifies; a
+    state that only looks like success, such as the peg hovering above the board or resting in
+    the groove beside the hole, ends in a failure mode of that next skill and is rejected).
 ``"task"``
     The whole task from the start, under a nominal or a perturbed world (half each); the oracle
     follows the graph and terminates at the goal skill's success mode.
@@ -31,7 +32,7 @@ from manigraph._core import REWARD_TERMS, GraphFileError, ManipulationGraph, Ora
 from manigraph.envs import failures
 from manigraph.envs.driver import ACTION_DIM, FRAMES_PER_STEP, OBS_CLIP, Driver, obs_dim
 from manigraph.envs.episodes import Episode, oracle_frame
-from manigraph.envs.exploration import confirm_by_exploration
+from manigraph.envs.exploration import confirm_by_probe
 from manigraph.envs.tasks import TaskConfig, TaskConfigError
 
 KINDS = ("task", "recovery")
@@ -185,12 +186,12 @@ class OracleEnv(gym.Env):
         return self.driver.act(a)
 
     def judge(self, oracle: Oracle, frames: np.ndarray, j: dict[str, np.ndarray], i: int = 0):
-        """Turns ``oracle``'s judgement of this environment (index ``i`` of a batch), once an
-        exploration confirmed or rejected a success it asked about, into (observation, reward,
+        """Turns ``oracle``'s judgement of this environment (index ``i`` of a batch), once a
+        probe confirmed or rejected a success it asked about, into (observation, reward,
         terminated, info)."""
         if j["verify"][i]:
             posture = self.driver.skill_posture()
-            confirm_by_exploration(oracle, i, self.episode, j, posture, self.plan)
+            confirm_by_probe(oracle, i, self.episode, j, posture, self.plan)
             frames = self.episode.oracle_frames(self.episode.frames - FRAMES_PER_STEP)
         self._belief = j["belief"][i]
         obs = self.driver.observation(frames, self._belief, self._onehot(int(j["skill"][i])))

@@ -32,9 +32,10 @@ class PegInHoleEnv(OracleEnv):
     ## Rewards
     From the oracle (weights configurable through ``oracle={"weights": {...}}``): ``success``
     (+5) when the skill's success mode is entered, ``goal`` (+10) at the goal skill's,
-    ``progress`` (+1 per graph step toward the goal), ``failure`` (-1) when another known mode
-    is entered, ``novel`` (-0.5) for a state like no known mode, ``force`` (-0.05 per N of
-    wrist force above 25 N), ``time`` (-0.01 per step). Each term is in ``info["reward_<term>"]``.
+    ``progress`` (+1 per graph step toward the goal), ``failure`` (-1; 0 in recovery) when
+    another known mode is entered, ``novel`` (-0.5; 0 in recovery) for a state like no known
+    mode, ``force`` (-0.05 per N of wrist force above 25 N), ``time`` (-0.01 per step). Each
+    term is in ``info["reward_<term>"]``.
 
     ## Starting State
     ``kind="recovery"``: the skill graph is replayed with the oracle as goal detector (two
@@ -46,7 +47,7 @@ class PegInHoleEnv(OracleEnv):
 
     ## Episode End
     Terminated when the oracle sees the start skill's success mode (recovery; confirmed by
-    an exploration the step then runs, see ``OracleEnv``) or the goal skill's (task).
+    a probe the step then runs, see ``OracleEnv``) or the goal skill's (task).
     Truncated at ``max_episode_steps`` (80 for recovery, 400 for the task).
     ``info["ground_truth_task_success"]`` is the simulator's verdict, for evaluation only.
 

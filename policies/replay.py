@@ -19,7 +19,7 @@ from manigraph._core import ManipulationGraph, Oracle
 from manigraph.envs.control import Motion
 from manigraph.envs.driver import FRAMES_PER_STEP, Driver
 from manigraph.envs.episodes import Episode, oracle_frame
-from manigraph.envs.exploration import confirm_by_exploration
+from manigraph.envs.exploration import confirm_by_probe
 from manigraph.skills import PlannedSkill
 
 #: The goal is checked over the last part of a skill's motion: its success mode must be
@@ -105,7 +105,7 @@ def recover(
         j = rec.step(frames[None])
         if j["verify"][0]:
             start = episode.frames
-            confirm_by_exploration(rec, 0, episode, j, driver.skill_posture(), plan)
+            confirm_by_probe(rec, 0, episode, j, driver.skill_posture(), plan)
             frames = episode.oracle_frames(start)
             watch.feed(frames)
             frames = frames[-FRAMES_PER_STEP:]
