@@ -162,7 +162,7 @@ def build_parser() -> argparse.ArgumentParser:
             help="task (default: peg, the straight groove)",
         )
         p.add_argument("--out", default=None, help="run folder (default: runs/TASK[-quick])")
-        p.add_argument("--quick", action="store_true", help="small sizes: a few minutes on 2 cores")
+        p.add_argument("--quick", action="store_true", help="small sizes: ~8 min on 2 cores")
         p.add_argument("--seed", type=int, default=0)
         p.add_argument("--timesteps", type=int, default=None, help="RL training steps")
         p.set_defaults(func=pipeline)

@@ -56,7 +56,7 @@ class RunOptions:
 
     @classmethod
     def quick(cls, seed: int = 0) -> RunOptions:
-        return cls(6, 6, 4, 10, 6000, seed)
+        return cls(6, 6, 4, 10, 20000, seed)
 
     def validate(self) -> None:
         for k, v in asdict(self).items():
@@ -437,8 +437,9 @@ def render_markdown(r: dict) -> str:
         "",
         "## Policies (task success, ground truth, 95% Wilson intervals)",
         "",
-        "The last column is the oracle's own count: recoveries it confirmed by exploration",
-        "after a failure start; the perturbed column is what ground truth says of the task.",
+        "The last column is the oracle's own count: recoveries it confirmed by a probe (the",
+        "next skill, then explorations) after a failure start; the perturbed column is what",
+        "ground truth says of the task.",
         "",
         "| policy | nominal | perturbed | oracle: recovered from failure starts |",
         "|---|---|---|---|",
