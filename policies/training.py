@@ -3,8 +3,10 @@
 Hyperparameters come from one TOML file per algorithm (``configs/rl/ppo.toml``,
 ``configs/rl/sac.toml``), keyed by environment id, validated here: an unknown key, a wrong type
 or an out-of-range value raises :class:`TrainingConfigError` naming it. A run folder holds the
-model (``model.zip``), periodic checkpoints, TensorBoard logs (when ``tensorboard`` is
-installed) and ``progress.json``; training again into the same folder resumes from the model.
+policy (``model.zip``: the best by the oracle's judgement of deterministic episodes, see
+``SELECTION_EVERY``), the latest training state (``last.zip``; training again into the same
+folder resumes from it), periodic checkpoints, TensorBoard logs (when ``tensorboard`` is
+installed) and ``progress.json``.
 """
 
 from __future__ import annotations
@@ -92,23 +94,90 @@ def load_algo_config(algo: str, env_id: str, path: str | Path | None = None) -> 
     return cfg
 
 
-def make_vec_env(task: TaskConfig, graph: str | Path, n_envs: int, seed: int, kind="recovery"):
+def make_env(task: TaskConfig, graph: str | Path, kind: str = "recovery"):
+    """One environment of the task (with its time limit)."""
     import gymnasium as gym
+
+    from manigraph.envs.registration import env_id
+
+    kwargs = {"kind": kind, "graph": str(graph)}
+    if task.task == "peg":
+        kwargs.update(groove=task.groove, clearance=task.clearance)
+    return gym.make(env_id(task.task, kind), **kwargs)
+
+
+def make_vec_env(task: TaskConfig, graph: str | Path, n_envs: int, seed: int, kind="recovery"):
     from stable_baselines3.common.vec_env import VecMonitor
 
-    from manigraph.envs.registration import RECOVERY_STEPS, TASK_STEPS, env_id
+    from manigraph.envs.registration import RECOVERY_STEPS, TASK_STEPS
     from manigraph.envs.vector import OracleVecEnv
 
     def make():
-        kwargs = {"kind": kind, "graph": str(graph)}
-        if task.task == "peg":
-            kwargs.update(groove=task.groove, clearance=task.clearance)
-        return gym.make(env_id(task.task, kind), **kwargs).unwrapped
+        return make_env(task, graph, kind).unwrapped
 
     steps = RECOVERY_STEPS if kind == "recovery" else TASK_STEPS
     venv = OracleVecEnv([make] * n_envs, max_episode_steps=steps)
     venv.seed(seed)
     return VecMonitor(venv)
+
+
+#: Every this many steps the policy, deterministic, runs ``SELECTION_EPISODES`` recovery
+#: episodes (fixed seeds) judged by the oracle alone; the best policy so far is kept. PPO's
+#: policy is not monotone in training: on the peg, 20,000 steps recovered 10 of 10 failure
+#: starts and 30,000 steps of the same run 2 of 10.
+SELECTION_EVERY = 4096
+SELECTION_EPISODES = 5
+SELECTION_SEED = 10_000
+
+
+def oracle_recoveries(model, env, episodes: int = SELECTION_EPISODES) -> int:
+    """Episodes of ``env`` (a recovery environment with a time limit) the deterministic
+    ``model`` ends with an oracle-confirmed success; the seeds are fixed."""
+    wins = 0
+    for k in range(episodes):
+        obs, _ = env.reset(seed=SELECTION_SEED + k)
+        for _ in range(env.spec.max_episode_steps if env.spec else 80):
+            obs, _, terminated, truncated, info = env.step(
+                model.predict(obs, deterministic=True)[0]
+            )
+            if terminated or truncated:
+                break
+        wins += int(bool(info.get("oracle_success", False)) and terminated)
+    return wins
+
+
+class _KeepBest:
+    """A callback that scores the policy by :func:`oracle_recoveries` every
+    ``SELECTION_EVERY`` steps and saves the best so far to ``best.zip`` (SB3's ``BaseCallback``;
+    ties go to the later policy)."""
+
+    def __new__(cls, env, out: Path):
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        class KeepBest(BaseCallback):
+            def _on_training_start(self) -> None:
+                state = out / "best.json"
+                self.best = json.loads(state.read_text())["score"] if state.exists() else -1
+                self.next = self.num_timesteps + SELECTION_EVERY
+
+            def _on_step(self) -> bool:
+                if self.num_timesteps >= self.next:
+                    self.next += SELECTION_EVERY
+                    self.score()
+                return True
+
+            def _on_training_end(self) -> None:
+                self.score()
+
+            def score(self) -> None:
+                wins = oracle_recoveries(self.model, env)
+                if wins >= self.best:
+                    self.best = wins
+                    self.model.save(out / "best.zip")
+                    record = {"score": wins, "of": SELECTION_EPISODES, "at": self.num_timesteps}
+                    (out / "best.json").write_text(json.dumps(record) + "\n")
+
+        return KeepBest()
 
 
 class _Progress:
@@ -182,6 +251,7 @@ def train(
     if "log_std_init" in cfg:
         policy_kwargs["log_std_init"] = cfg.pop("log_std_init")
     env = make_vec_env(task, graph, n_envs, seed)
+    judge = make_env(task, graph)
     cls = {"ppo": PPO, "sac": SAC}[algo]
     try:
         import tensorboard  # noqa: F401
@@ -189,9 +259,10 @@ def train(
         tb = str(out / "tensorboard")
     except ImportError:
         tb = None
-    model_path = out / "model.zip"
-    if model_path.exists():
-        model = cls.load(model_path, env=env, device="cpu")
+    model_path, last_path = out / "model.zip", out / "last.zip"
+    resume = last_path if last_path.exists() else None
+    if resume is not None:
+        model = cls.load(resume, env=env, device="cpu")
         remaining = total_timesteps - model.num_timesteps
     else:
         model = cls(
@@ -210,16 +281,25 @@ def train(
             max(1000 // n_envs, 1), str(out / "checkpoints"), name_prefix=algo
         )
         progress = _Progress(total_timesteps, out / "progress.json", show)
+        keep = _KeepBest(judge, out)
         model.learn(
             remaining,
-            callback=CallbackList([checkpoints, progress]),
-            reset_num_timesteps=not model_path.exists(),
+            callback=CallbackList([checkpoints, progress, keep]),
+            reset_num_timesteps=resume is None,
         )
         from manigraph.io import atomic_path
 
+        with atomic_path(last_path) as tmp:
+            model.save(tmp)  # where training resumes
+        # The policy to use: the best by the oracle's own judgement, not the last one.
+        if (out / "best.zip").exists():
+            model = cls.load(out / "best.zip", env=env, device="cpu")
         with atomic_path(model_path) as tmp:
             model.save(tmp)
+    elif model_path.exists():
+        model = cls.load(model_path, env=env, device="cpu")
     env.close()
+    judge.close()
     return model
 
 

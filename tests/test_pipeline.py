@@ -16,6 +16,7 @@ def test_whole_pipeline_writes_the_report(tiny_peg_run):
         "report.md",
         "report.json",
         "rl/model.zip",
+        "rl/last.zip",
         "segmentation.png",
         "skill_graph.png",
         "similarity.png",
@@ -23,6 +24,8 @@ def test_whole_pipeline_writes_the_report(tiny_peg_run):
         "rates.png",
     ):
         assert (out / f).exists(), f
+    best = json.loads((out / "rl" / "best.json").read_text())
+    assert 0 <= best["score"] <= best["of"] and best["at"] > 0  # the policy kept, by the oracle
     r = json.loads((out / "report.json").read_text())
     assert r == json.loads(json.dumps(report))
     assert r["task"] == "peg-straight"
