@@ -149,9 +149,10 @@ def confirm_by_probe(
         return judgement
     pending = oracle.pending_skill(index)
     shown = None
-    order = [p.skill for p in plan] if plan else []
-    if pending in order and order.index(pending) + 1 < len(order):
-        this, after = plan[order.index(pending)], plan[order.index(pending) + 1]
+    steps = plan or []
+    following = [(a, b) for a, b in zip(steps, steps[1:], strict=False) if a.skill == pending]
+    if following:
+        this, after = following[0]
         target = episode.controller.pose + (after.target - this.target)
         motion = Motion(f"confirm_{after.skill}", target, after.duration, after.grip)
         episode.run(motion, lambda f: float(np.linalg.norm(f.ft[:3])) > PROBE_FORCE_LIMIT)

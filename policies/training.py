@@ -159,6 +159,7 @@ class _KeepBest:
                 state = out / "best.json"
                 self.best = json.loads(state.read_text())["score"] if state.exists() else -1
                 self.next = self.num_timesteps + SELECTION_EVERY
+                self.scored = -1
 
             def _on_step(self) -> bool:
                 if self.num_timesteps >= self.next:
@@ -170,6 +171,9 @@ class _KeepBest:
                 self.score()
 
             def score(self) -> None:
+                if self.num_timesteps == self.scored:
+                    return  # the end of training fell on a periodic score
+                self.scored = self.num_timesteps
                 wins = oracle_recoveries(self.model, env)
                 if wins >= self.best:
                     self.best = wins

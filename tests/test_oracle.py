@@ -138,14 +138,14 @@ def test_verify_pays_a_success_only_when_the_exploration_confirms_it(graph):
                 return True
         return False
 
-    assert press_until_asked() and oracle.pending(0)
+    assert press_until_asked() and oracle.pending_skill(0) == press
     with pytest.raises(ShapeError, match="at least 20 frames"):
         oracle.confirm(0, frames_of(2.0, 5, rng))
     # The exploration shows light contact: the press skill's failure, no success paid.
     out = oracle.confirm(0, frames_of(1.0, 60, rng))
     assert out["failure"][0] and not out["success"][0] and not out["terminated"][0]
     assert out["reward"].shape == (1,) and out["reward"][0] < 0
-    assert not oracle.pending(0)
+    assert oracle.pending_skill(0) is None
     for _ in range(10):  # another mode in between, then the success state again
         oracle.step(frames_of(1.0, 5, rng)[None])
     assert press_until_asked()

@@ -115,11 +115,6 @@ impl PyOracle {
         judgements(py, &out, self.inner.graph().modes.len())
     }
 
-    /// Whether `env` awaits an exploration that confirms a success (`confirm`).
-    fn pending(&self, env: usize) -> PyResult<bool> {
-        guarded(|| self.inner.pending(env))
-    }
-
     /// The skill whose success `env` awaits confirmation of (None: nothing pending).
     fn pending_skill(&self, env: usize) -> PyResult<Option<usize>> {
         guarded(|| self.inner.pending_skill(env))

@@ -372,14 +372,7 @@ impl ModeDetector {
     /// Posterior over the modes (equal priors) from the per-mode Gaussian log-likelihoods,
     /// ordered by mode id; `x` must have `dim` finite values (checked by [`Self::classify`]).
     pub fn posterior(&self, x: &[f64]) -> Vec<f64> {
-        let log_lik: Vec<f64> = self
-            .models
-            .iter()
-            .map(|m| {
-                -0.5 * (distance(m, x) * self.dim as f64
-                    + m.variance.iter().map(|v| v.ln()).sum::<f64>())
-            })
-            .collect();
+        let (_, log_lik) = self.scores(x, 0..self.dim);
         let best = log_lik.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         let mut p: Vec<f64> = log_lik.iter().map(|l| (l - best).exp()).collect();
         let z: f64 = p.iter().sum();
@@ -389,6 +382,36 @@ impl ModeDetector {
             out[m.mode] = v;
         }
         out
+    }
+
+    /// Per model, over the features `features`: the mean squared standardised distance of `x`
+    /// and the Gaussian log-likelihood (up to a constant shared by all models).
+    fn scores(
+        &self,
+        x: &[f64],
+        features: impl Iterator<Item = usize> + Clone,
+    ) -> (Vec<f64>, Vec<f64>) {
+        let n = features.clone().count().max(1) as f64;
+        let d: Vec<f64> = self
+            .models
+            .iter()
+            .map(|m| {
+                features
+                    .clone()
+                    .map(|j| (x[j] - m.mean[j]) * (x[j] - m.mean[j]) / m.variance[j])
+                    .sum::<f64>()
+                    / n
+            })
+            .collect();
+        let log_lik = self
+            .models
+            .iter()
+            .zip(&d)
+            .map(|(m, di)| {
+                -0.5 * (di * n + features.clone().map(|j| m.variance[j].ln()).sum::<f64>())
+            })
+            .collect();
+        (d, log_lik)
     }
 
     /// Classifies one signal on the features `subset` only (indices into the `dim` features):
@@ -403,23 +426,7 @@ impl ModeDetector {
                 format!("features are 0..{}", self.dim),
             ));
         }
-        let dist = |m: &ModeModel| {
-            subset
-                .iter()
-                .map(|&j| deviation(m, x, j).powi(2))
-                .sum::<f64>()
-                / subset.len().max(1) as f64
-        };
-        let d: Vec<f64> = self.models.iter().map(dist).collect();
-        let log_lik: Vec<f64> = self
-            .models
-            .iter()
-            .zip(&d)
-            .map(|(m, di)| {
-                -0.5 * (di * subset.len() as f64
-                    + subset.iter().map(|&j| m.variance[j].ln()).sum::<f64>())
-            })
-            .collect();
+        let (d, log_lik) = self.scores(x, subset.iter().copied());
         self.verdict(&d, &log_lik, |m| {
             subset
                 .iter()
@@ -467,16 +474,7 @@ impl ModeDetector {
     /// Classifies one exploration signal.
     pub fn classify(&self, x: &[f64]) -> Result<Verdict> {
         self.check_signal(x)?;
-        let d: Vec<f64> = self.models.iter().map(|m| distance(m, x)).collect();
-        // Posterior over modes from the per-mode Gaussian log-likelihoods (equal priors).
-        let log_lik: Vec<f64> = self
-            .models
-            .iter()
-            .zip(&d)
-            .map(|(m, di)| {
-                -0.5 * (di * self.dim as f64 + m.variance.iter().map(|v| v.ln()).sum::<f64>())
-            })
-            .collect();
+        let (d, log_lik) = self.scores(x, 0..self.dim);
         let nearest_d = d.iter().copied().fold(f64::INFINITY, f64::min);
         self.verdict(&d, &log_lik, |m| {
             nearest_d > m.novelty_threshold

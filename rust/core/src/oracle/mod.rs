@@ -576,13 +576,7 @@ impl Oracle {
         Ok(terminated)
     }
 
-    /// Whether `env` awaits an exploration to confirm a success ([`Self::confirm`]).
-    pub fn pending(&self, env: usize) -> Result<bool> {
-        self.check_env(env)?;
-        Ok(self.envs[env].pending.is_some())
-    }
-
-    /// The skill whose success `env` awaits confirmation of, if any.
+    /// The skill whose success `env` awaits confirmation of ([`Self::confirm`]), if any.
     pub fn pending_skill(&self, env: usize) -> Result<Option<usize>> {
         self.check_env(env)?;
         Ok(self.envs[env].pending)
@@ -877,35 +871,46 @@ mod tests {
         assert!(Oracle::new(g, bad, 1).is_err());
     }
 
-    #[test]
-    fn verify_pays_a_success_only_when_the_exploration_shows_it() {
+    /// A recovery oracle over [`graph`] that confirms successes (`verify`), at the skill
+    /// `at` picks.
+    fn verifying_oracle(at: impl Fn(&ManipulationGraph) -> usize) -> Oracle {
         let g = graph();
-        let goal = g.goal_skill;
+        let skill = at(&g);
         let config = OracleConfig {
             termination: Termination::SkillSuccess,
             verify: true,
             ..OracleConfig::default()
         };
         let mut o = Oracle::new(g, config, 1).unwrap();
-        o.reset(0, Some(goal)).unwrap();
+        o.reset(0, Some(skill)).unwrap();
+        o
+    }
+
+    /// Steps frames of contact `level` until the oracle asks for a confirmation (at most 20
+    /// calls); nothing may be paid or ended before.
+    fn step_until_verify(o: &mut Oracle, level: f64, rng: &mut SplitMix64) -> bool {
+        for _ in 0..20 {
+            let j = o.step(&batch(&[level], 5, rng), 5).unwrap().remove(0);
+            assert!(!j.terminated && j.terms.success == 0.0);
+            if j.verify {
+                return true;
+            }
+        }
+        false
+    }
+
+    #[test]
+    fn verify_pays_a_success_only_when_the_exploration_shows_it() {
+        let mut o = verifying_oracle(|g| g.goal_skill);
         let mut rng = SplitMix64::new(11);
         assert!(matches!(
             o.confirm(0, &batch(&[2.0], 40, &mut rng), None),
             Err(Error::InvalidParameter { .. })
         ));
         // Steps in the success state until the oracle asks for an exploration.
-        let until_verify = |o: &mut Oracle, rng: &mut SplitMix64| {
-            for _ in 0..20 {
-                let j = o.step(&batch(&[2.0], 5, rng), 5).unwrap().remove(0);
-                assert!(!j.terminated && j.terms.success == 0.0);
-                if j.verify {
-                    return true;
-                }
-            }
-            false
-        };
+        let until_verify = |o: &mut Oracle, rng: &mut SplitMix64| step_until_verify(o, 2.0, rng);
         assert!(until_verify(&mut o, &mut rng));
-        assert!(o.pending(0).unwrap());
+        assert!(o.pending_skill(0).unwrap().is_some());
         assert!(matches!(
             o.confirm(0, &batch(&[2.0], 5, &mut rng), None),
             Err(Error::Shape { .. })
@@ -926,25 +931,11 @@ mod tests {
 
     #[test]
     fn a_success_is_confirmed_by_the_next_skill_building_on_it() {
-        let g = graph();
-        let start = g.skills.start_skill();
-        let goal = g.goal_skill;
-        let config = OracleConfig {
-            termination: Termination::SkillSuccess,
-            verify: true,
-            ..OracleConfig::default()
-        };
-        let mut o = Oracle::new(g, config, 1).unwrap();
-        o.reset(0, Some(start)).unwrap();
+        let mut o = verifying_oracle(|g| g.skills.start_skill());
+        let (start, goal) = (o.graph().skills.start_skill(), o.graph().goal_skill);
         let mut rng = SplitMix64::new(13);
-        let mut asked = false;
-        for _ in 0..20 {
-            if o.step(&batch(&[1.0], 5, &mut rng), 5).unwrap()[0].verify {
-                asked = true;
-                break;
-            }
-        }
-        assert!(asked && o.pending_skill(0).unwrap() == Some(start));
+        assert!(step_until_verify(&mut o, 1.0, &mut rng));
+        assert_eq!(o.pending_skill(0).unwrap(), Some(start));
         // Only the pending skill or one that follows it can be shown.
         assert!(matches!(
             o.confirm(0, &batch(&[2.0], 40, &mut rng), Some(99)),
