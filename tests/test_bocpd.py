@@ -151,7 +151,8 @@ def test_segments_cover_the_series():
 
 
 def test_gil_is_released_during_run():
-    data, _ = piecewise(26, [4000], 0.0, 0.3, seed=11)
+    # Long enough (tens of ms) that a loaded CI machine still ticks often while it runs.
+    data, _ = piecewise(26, [16000], 0.0, 0.3, seed=11)
     det = mg.Bocpd(mg.NiwPrior.default(26), exact=False)
     done = threading.Event()
     ticks = 0
