@@ -158,6 +158,34 @@ def electrode_array(electrodes: np.ndarray) -> np.ndarray:
     return electrodes[:, :, idx]
 
 
+#: The 15 hand regions of the contact-state templates (002 §III, METHODS §7): five per
+#: fingertip over :data:`ELECTRODE_GRID` (V1, V2 left out: they only average the others).
+REGION_PARTS = {
+    "base": ("E1", "E7", "E11", "E2", "E12"),
+    "left": ("E3", "E4", "E5"),
+    "centre": ("E8", "E9"),
+    "right": ("E13", "E14", "E15"),
+    "tip": ("E6", "E10", "E16", "E17", "E18", "E19"),
+}
+REGIONS = tuple(f"{f}.{part}" for f in FINGERS for part in REGION_PARTS)
+
+
+def region_activation(electrodes: np.ndarray) -> np.ndarray:
+    """(T, 3, 19 or 21) electrode counts -> (T, 15) region activations on the 8-bit scale the
+    templates read (0 at rest, 255 where the electrodes saturate): the mean rise over the
+    region's electrodes above the sensor's resting values (its calibration, not task data),
+    in units of :data:`ELECTRODE_SATURATION`."""
+    e = np.asarray(electrodes, dtype=float)[:, :, : len(ELECTRODES)]
+    rise = (e - electrode_baselines()[None]) / ELECTRODE_SATURATION * 255.0
+    names = list(ELECTRODES)
+    cols = [
+        rise[:, f, [names.index(n) for n in REGION_PARTS[part]]].mean(axis=1)
+        for f in range(len(FINGERS))
+        for part in REGION_PARTS
+    ]
+    return np.clip(np.stack(cols, axis=1), 0.0, 255.0)
+
+
 def vibration_array(vibration: np.ndarray) -> np.ndarray:
     """(T, 3, 22) vibration -> (T, 22, 3): the 22 x 3 array of the three fingers (METHODS §1)."""
     return np.transpose(vibration, (0, 2, 1))

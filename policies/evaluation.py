@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from manigraph._core import ManipulationGraph
+from manigraph._core import ContactTemplates, ManipulationGraph, slot_patterns
 from manigraph.envs import failures
 from manigraph.envs.driver import ACTION_DIM
 from manigraph.envs.episodes import Episode
@@ -153,15 +153,36 @@ def oracle_agreement(pairs: list[tuple[bool, bool]]) -> dict:
     }
 
 
-def mode_detection(graph: ManipulationGraph, train_states: list[str], train_labels, held_out):
+#: Weight of the Hamming back-off (002's next step) for patterns no training exploration
+#: showed; 0 would leave them "not recognized".
+TEMPLATE_SMOOTHING = 0.1
+
+
+def mode_detection(
+    graph: ManipulationGraph,
+    train_states: list[str],
+    train_labels,
+    held_out,
+    train=None,
+):
     """Per-mode detection rates on held-out explorations (METHODS §5).
 
     Each mode is named by the ground-truth contact state most of its training explorations
     had; a held-out exploration of that state counts as detected when the detector's verdict
     on it (the mean of its windows) is that mode.
+
+    With the training explorations ``train`` (recorded with region activations), the
+    contact-state templates of 002 are measured beside the spectral detector
+    (``template_detection_rate``): templates learned by counting the 15-region level patterns
+    of each discovered mode's training explorations (the modes' own labels, no ground truth),
+    each held-out exploration given the template of maximum posterior.
     """
     feats, skills, _, _ = held_out.per_exploration()
     states = held_out.exploration_states()
+    templates = None
+    if train is not None and train.regions is not None and held_out.regions is not None:
+        templates = _mode_templates(train, train_labels)
+        held_patterns = slot_patterns(held_out.exploration_regions(), slot_len=1)
     names = {}
     for m in range(graph.num_modes):
         members = [s for s, lab in zip(train_states, train_labels, strict=True) if lab == m]
@@ -175,14 +196,24 @@ def mode_detection(graph: ManipulationGraph, train_states: list[str], train_labe
             if states[i] == names[m] and int(skills[i]) in mode["skills"]
         ]
         hits = sum(int(graph.classify(feats[i]).mode == m) for i in idx)
-        out.append(
-            {
-                "id": m,
-                "kind": mode["kind"],
-                "state": names[m],
-                "skills": mode["skills"],
-                "detection_rate": hits / len(idx) if idx else None,
-                "explorations": len(idx),
-            }
-        )
+        row = {
+            "id": m,
+            "kind": mode["kind"],
+            "state": names[m],
+            "skills": mode["skills"],
+            "detection_rate": hits / len(idx) if idx else None,
+            "explorations": len(idx),
+        }
+        if templates is not None:
+            said = [templates.classify(held_patterns[i], TEMPLATE_SMOOTHING) for i in idx]
+            row["template_detection_rate"] = (
+                sum(x == f"M{m}" for x in said) / len(idx) if idx else None
+            )
+        out.append(row)
     return out
+
+
+def _mode_templates(train, train_labels) -> ContactTemplates:
+    patterns = slot_patterns(train.exploration_regions(), slot_len=1)
+    labels = [f"M{int(m)}" for m in train_labels]
+    return ContactTemplates().fit(patterns, labels)

@@ -22,6 +22,7 @@ def test_whole_pipeline_writes_the_report(tiny_peg_run):
         "similarity.png",
         "manipulation_graph.png",
         "rates.png",
+        "goal_detection.png",
     ):
         assert (out / f).exists(), f
     best = json.loads((out / "rl" / "best.json").read_text())
@@ -34,6 +35,10 @@ def test_whole_pipeline_writes_the_report(tiny_peg_run):
     assert names[0] == "surface_contact" and "hole_bottom" in names
     for e in r["segmentation"]["events"]:
         assert 0 <= e["success_rate"] <= 1 and e["false_positive_rate"] >= 0
+    goals = r["goal_detection"]
+    assert goals["samples"] >= 10 and goals["window_frames"] == 16
+    for name in ("st_hmp", "hmp"):
+        assert 0 <= goals[name]["accuracy"] <= 1 and len(goals[name]["fold_accuracy"]) == 5
     kinds = {m["kind"] for m in r["modes"]}
     assert kinds == {"success", "failure"}
     assert 0 <= r["oracle"]["agreement"] <= 1

@@ -240,3 +240,21 @@ def test_board_boxes_tile_the_board_exactly():
     area = sum((x1 - x0) * (y1 - y0) for x0, x1, y0, y1 in rects)
     union_holes = 0.4 * 0.4 + 0.5 * 0.4 - 0.1 * 0.1  # they overlap on [0.1,0.2] x [-0.2,-0.1]
     assert area == pytest.approx(4.0 - union_holes)
+
+
+def test_grasp_contact_states_show_in_the_template_regions(nominal):
+    """The 15 template regions (5 per fingertip) read the hand's contact states: nothing
+    before the fingers touch, Low/High activity on every finger while the cylinder is held."""
+    from manigraph import slot_patterns
+    from manigraph.envs.haptics import REGIONS, region_activation
+
+    rec = nominal["grasp"]
+    act = region_activation(rec.electrodes)
+    assert act.shape == (rec.num_frames, len(REGIONS)) == (rec.num_frames, 15)
+    events = dict(rec.events)
+    before = slot_patterns(act[: events["finger_contact"] - 5], slot_len=50)
+    held = slot_patterns(act[events["lift_off"] + 10 : events["touch_down"] - 10], slot_len=50)
+    assert before and all(set(p) == {"N"} for p in before)
+    for p in held:
+        for f in range(3):  # every finger has an active region
+            assert set(p[5 * f : 5 * f + 5]) & {"L", "H"}, p

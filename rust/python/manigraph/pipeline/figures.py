@@ -1,7 +1,7 @@
 """The run folder's figures: segment clusters and the skill graph (000 Fig. 6), the modes'
-similarity heat map (000 Fig. 7), the manipulation graph (000 Fig. 9), and detection and
-success rates (000 Fig. 10). The segmentation figure (001 Fig. 5) is
-:func:`manigraph.plotting.plot_segmentation`."""
+similarity heat map (000 Fig. 7), the manipulation graph (000 Fig. 9), detection and success
+rates (000 Fig. 10), and goal detection per primitive (001 Fig. 9). The segmentation figure
+(001 Fig. 5) is :func:`manigraph.plotting.plot_segmentation`."""
 
 from __future__ import annotations
 
@@ -168,15 +168,50 @@ def plot_rates(path: Path, policies: dict, modes: list[dict], events: list[dict]
     axes[0].set_title("policies, with 95% intervals")
     axes[0].legend(fontsize=8)
     det = [m["detection_rate"] if m["detection_rate"] is not None else 0 for m in modes]
-    axes[1].bar(
-        [f"M{m['id']}" for m in modes],
-        det,
-        color=["#5cb85c" if m["kind"] == "success" else "#d9534f" for m in modes],
-    )
+    colors = ["#5cb85c" if m["kind"] == "success" else "#d9534f" for m in modes]
+    x = np.arange(len(modes))
+    with_templates = any(m.get("template_detection_rate") is not None for m in modes)
+    width = 0.4 if with_templates else 0.8
+    axes[1].bar(x - width / 2 * with_templates, det, width, color=colors, label="spectral")
+    if with_templates:
+        tem = [m.get("template_detection_rate") or 0 for m in modes]
+        axes[1].bar(
+            x + width / 2, tem, width, color=colors, alpha=0.45, hatch="//", label="templates"
+        )
+        axes[1].legend(fontsize=8)
+    axes[1].set_xticks(x, [f"M{m['id']}" for m in modes])
     axes[1].set_ylim(0, 1.05)
     axes[1].set_title("mode detection (green: success, red: failure modes)")
     axes[2].bar([e["name"] for e in events], [e["success_rate"] for e in events], color="#337ab7")
     axes[2].set_ylim(0, 1.05)
     axes[2].set_title("events segmented (joint BOCPD)")
     axes[2].tick_params(axis="x", rotation=30)
+    _save(fig, path)
+
+
+def plot_goal_detection(path: Path, goals: dict, task: str) -> None:
+    """Cross-validated goal-detection accuracy per primitive, ST-HMP beside HMP, with the
+    spread over folds (001 Fig. 9) and the paper's range shaded."""
+    plt = _plt()
+    st, hmp = goals["st_hmp"], goals["hmp"]
+    hmp_of = {p["primitive"]: p for p in hmp["by_primitive"]}
+    prims = [p for p in st["by_primitive"] if p["primitive"] >= 0]
+    names = [
+        f"skill {p['primitive']}\n{goals['primitive_events'].get(str(p['primitive']), '')}"
+        for p in prims
+    ] + ["all"]
+    fig, ax = plt.subplots(figsize=(1.6 * len(names) + 2, 3.8))
+    ax.axhspan(0.775, 1.0, color="0.9", zorder=0, label="paper (77.5%-100%)")
+    x = np.arange(len(names))
+    for i, (label, rows, total) in enumerate(
+        (("ST-HMP", prims, st), ("HMP", [hmp_of.get(p["primitive"]) for p in prims], hmp))
+    ):
+        acc = [r["accuracy"] if r else 0.0 for r in rows] + [total["accuracy"]]
+        sd = [r["accuracy_sd"] if r else 0.0 for r in rows] + [total["accuracy_sd"]]
+        ax.bar(x + (i - 0.5) * 0.38, acc, 0.36, yerr=sd, capsize=3, label=label, zorder=2)
+    ax.set_xticks(x, names, fontsize=8)
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("accuracy (5-fold)")
+    ax.set_title(f"{task}: goal detection, {goals['samples']} windows")
+    ax.legend(fontsize=8, loc="lower right")
     _save(fig, path)

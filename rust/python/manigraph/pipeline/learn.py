@@ -10,11 +10,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from manigraph._core import ManipulationGraph, SkillGraph, window_features
+from manigraph._core import ConfigError, ManipulationGraph, SkillGraph, window_features
 from manigraph.envs import failures
 from manigraph.envs.episodes import Episode, Recording, demonstrate
 from manigraph.envs.exploration import explore, explores_rotations
+from manigraph.envs.hand import ELECTRODES
+from manigraph.envs.haptics import region_activation
 from manigraph.envs.tasks import NOMINAL, TaskConfig
+from manigraph.goals import GoalSamples, goal_samples
 from manigraph.progress import progress
 from manigraph.segmentation import SegmentationConfig, segment
 from manigraph.skills import PlannedSkill, SegmentTable, learn_skill_graph, segment_table
@@ -55,6 +58,33 @@ def skill_graph_from(
     return learn_skill_graph(table, task, seed=seed), table
 
 
+def goal_samples_from(
+    recordings: list[Recording],
+    changepoints: list[np.ndarray],
+    skill_graph: SkillGraph,
+    seed: int = 0,
+) -> GoalSamples:
+    """The goal-detection samples of METHODS §6 from the demonstrations' tactile arrays, each
+    changepoint labelled with the skill its segment was clustered into (the same segment table
+    the skill graph was built from)."""
+    table = segment_table(
+        [r.pose for r in recordings],
+        [r.actions for r in recordings],
+        [r.ft for r in recordings],
+        changepoints,
+    )
+    skill_of = {
+        (int(d), int(e)): int(a)
+        for d, e, a in zip(table.demo, table.end, skill_graph.assignments, strict=True)
+    }
+    cps = [
+        sorted(int(c) for c in cc if 0 < int(c) < r.num_frames)
+        for r, cc in zip(recordings, changepoints, strict=True)
+    ]
+    prims = [[skill_of.get((d, c), -1) for c in cc] for d, cc in enumerate(cps)]
+    return goal_samples([r.tactile_arrays() for r in recordings], cps, prims, seed=seed)
+
+
 @dataclass
 class ExplorationSet:
     """Mode features of the explorations after each replayed skill, one row per window of
@@ -66,6 +96,8 @@ class ExplorationSet:
     execution: np.ndarray  # (N,) which execution
     exploration: np.ndarray  # (N,) which exploration (one per skill of each execution)
     state: list[str]  # ground-truth contact state at the exploration's start (evaluation only)
+    # (N, 15) the exploration's mean region activation (contact templates, METHODS §7)
+    regions: np.ndarray | None = None
 
     def per_exploration(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """One row per exploration (the mean of its windows): features, skill, nominal, and
@@ -80,6 +112,13 @@ class ExplorationSet:
         _, index = np.unique(self.exploration, return_inverse=True)
         return [self.state[int(np.flatnonzero(index == i)[0])] for i in range(index.max() + 1)]
 
+    def exploration_regions(self) -> np.ndarray:
+        """(explorations, 15) region activations, in ``per_exploration`` order."""
+        if self.regions is None:
+            raise ConfigError("these explorations were recorded without region activations")
+        _, first = np.unique(self.exploration, return_index=True)
+        return self.regions[first]
+
     def subset(self, mask: np.ndarray) -> ExplorationSet:
         return ExplorationSet(
             self.features[mask],
@@ -88,6 +127,7 @@ class ExplorationSet:
             self.execution[mask],
             self.exploration[mask],
             [s for s, m in zip(self.state, mask, strict=True) if m],
+            None if self.regions is None else self.regions[mask],
         )
 
     def to_arrays(self) -> dict[str, np.ndarray]:
@@ -98,6 +138,7 @@ class ExplorationSet:
             "execution": self.execution,
             "exploration": self.exploration,
             "state": np.array(self.state, dtype=str),
+            **({} if self.regions is None else {"regions": self.regions}),
         }
 
     @classmethod
@@ -109,6 +150,7 @@ class ExplorationSet:
             np.asarray(a["execution"]),
             np.asarray(a["exploration"]),
             [str(s) for s in a["state"]],
+            np.asarray(a["regions"]) if "regions" in a else None,
         )
 
 
@@ -138,6 +180,7 @@ def explore_replays(
         "nominal": [],
         "execution": [],
         "exploration": [],
+        "regions": [],
     }
     states: list[str] = []
     rotations = explores_rotations(config)
@@ -157,6 +200,9 @@ def explore_replays(
             rows["nominal"] += [_n] * len(f)
             rows["execution"] += [_ex] * len(f)
             rows["exploration"] += [len(rows["features"]) - 1] * len(f)
+            el = episode.oracle_frames(first, last)[:, 6 : 6 + 3 * len(ELECTRODES)]
+            act = region_activation(el.reshape(len(el), 3, len(ELECTRODES))).mean(axis=0)
+            rows["regions"] += [act] * len(f)
             states.extend([state] * len(f))
 
         ep = Episode(
@@ -177,6 +223,7 @@ def explore_replays(
         np.asarray(rows["execution"]),
         np.asarray(rows["exploration"]),
         states,
+        np.asarray(rows["regions"]),
     )
 
 

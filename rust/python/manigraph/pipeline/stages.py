@@ -6,8 +6,9 @@ task and options; a folder written by another manigraph version or with other op
 refused with what to do.
 
 Stages (each also a subcommand): ``demonstrations`` -> ``segmentation`` -> ``skill_graph`` ->
-``explorations`` (replays with exploration and failures) -> ``graph`` (modes and the
-manipulation graph) -> ``baselines`` (open loop, retry, random recovery) -> ``train`` (PPO
+``goals`` (ST-HMP and HMP goal detectors per primitive, 5-fold cross-validation) -> ``explorations``
+(replays with exploration and failures) -> ``graph`` (modes and the manipulation graph) ->
+``baselines`` (open loop, retry, random recovery) -> ``train`` (PPO
 recovery policy) -> ``evaluate`` (the learned policy, oracle agreement, mode detection) ->
 ``report`` (figures, ``report.md``, ``report.json``).
 """
@@ -24,13 +25,15 @@ from typing import Any
 import numpy as np
 
 from manigraph import __version__
-from manigraph._core import ConfigError, ManipulationGraph, SkillGraph
+from manigraph._core import ConfigError, EmptyInputError, ManipulationGraph, SkillGraph
 from manigraph.io import atomic_path, write_json
+from manigraph.progress import progress
 
 STAGES = (
     "demonstrations",
     "segmentation",
     "skill_graph",
+    "goals",
     "explorations",
     "graph",
     "baselines",
@@ -39,6 +42,10 @@ STAGES = (
     "report",
 )
 TASK_NAMES = ("grasp", "unscrew", "peg", "peg-straight", "peg-square", "peg-curved")
+
+
+#: Folds of the goal detectors' cross-validation (001 §4.2).
+GOAL_FOLDS = 5
 
 
 class RunFolderError(ConfigError):
@@ -218,6 +225,39 @@ class Run:
         plot_skill_graph(self.path("skill_graph.png"), graph, table)
         return graph
 
+    def goals(self) -> dict:
+        from manigraph.goals import cross_validate
+        from manigraph.pipeline.figures import plot_goal_detection
+        from manigraph.pipeline.learn import goal_samples_from
+
+        p = self.path("goal_detection.json")
+        if p.exists():
+            return json.loads(p.read_text())
+        recs = self.demonstrations()
+        cps = [np.asarray(c, dtype=int) for c in self.segmentation()["changepoints"]]
+        try:
+            samples = goal_samples_from(recs, cps, self.skill_graph(), seed=self.options.seed)
+            _say(f"goal detection: {len(samples)} windows, {GOAL_FOLDS}-fold cross-validation")
+            out: dict[str, Any] = {
+                "samples": len(samples),
+                "window_frames": samples.arrays[0].shape[1],
+            }
+            for name in progress(("st-hmp", "hmp"), "goal detectors", enabled=self.show):
+                cv = cross_validate(
+                    samples, name, folds=GOAL_FOLDS, seed=self.options.seed, per_primitive=True
+                )
+                out[name.replace("-", "_")] = cv.to_mapping()
+        except EmptyInputError as e:  # too few changepoints to cross-validate: say so, go on
+            out = {"samples": 0, "skipped": str(e)}
+            write_json(p, out)
+            return out
+        # Which demonstrated event each primitive's changepoints fall nearest to: ground truth,
+        # for naming the bars only.
+        out["primitive_events"] = _nearest_events(recs, samples)
+        write_json(p, out)
+        plot_goal_detection(self.path("goal_detection.png"), out, self.task)
+        return out
+
     def plan(self):
         from manigraph.skills import replay_plan
 
@@ -334,7 +374,9 @@ class Run:
         out = {
             "rl": rl,
             "oracle": oracle_agreement(pairs),
-            "modes": mode_detection(self.graph(), train.exploration_states(), labels, held),
+            "modes": mode_detection(
+                self.graph(), train.exploration_states(), labels, held, train=train
+            ),
         }
         write_json(p, out)
         return out
@@ -363,6 +405,7 @@ class Run:
                 "by_modality_set": seg["by_modality_set"],
             },
             "skill_graph": {"nodes": sg.num_skills, "edges": len(sg.edges)},
+            "goal_detection": self.goals(),
             "modes": ev["modes"],
             "manipulation_graph": {"modes": g.num_modes, "goal_skill": g.goal_skill},
             "oracle": ev["oracle"],
@@ -390,6 +433,19 @@ class Run:
         return result
 
 
+def _nearest_events(recordings, samples) -> dict[str, str]:
+    """Primitive -> the ground-truth event most of its changepoints lie nearest to."""
+    votes: dict[int, dict[str, int]] = {}
+    for d, cp, k in zip(samples.demo, samples.changepoint, samples.primitive, strict=True):
+        events = recordings[int(d)].events
+        if k < 0 or not events:
+            continue
+        name = min(events, key=lambda e: abs(e[1] - int(cp)))[0]
+        votes.setdefault(int(k), {}).setdefault(name, 0)
+        votes[int(k)][name] += 1
+    return {str(k): max(v, key=v.get) for k, v in sorted(votes.items())}
+
+
 def render_markdown(r: dict) -> str:
     lines = [
         f"# manigraph run: {r['task']}",
@@ -415,10 +471,14 @@ def render_markdown(r: dict) -> str:
         "",
         "![skill graph](skill_graph.png)",
         "",
+        *_goal_lines(r["goal_detection"]),
         f"## Modes: {len(r['modes'])} ({sum(m['kind'] == 'success' for m in r['modes'])} success)",
         "",
-        "| mode | kind | skills | ground-truth state | held-out detection |",
-        "|---|---|---|---|---|",
+        "Held-out detection by the manipulation graph's (spectral) mode detector, and by",
+        "contact-state templates (002) learned from the same modes' region patterns.",
+        "",
+        "| mode | kind | skills | ground-truth state | held-out detection | templates |",
+        "|---|---|---|---|---|---|",
     ]
     for m in r["modes"]:
         d = (
@@ -426,7 +486,9 @@ def render_markdown(r: dict) -> str:
             if m["detection_rate"] is None
             else f"{m['detection_rate']:.0%} of {m['explorations']}"
         )
-        lines.append(f"| M{m['id']} | {m['kind']} | {m['skills']} | {m['state']} | {d} |")
+        t = m.get("template_detection_rate")
+        t = "n/a" if t is None else f"{t:.0%}"
+        lines.append(f"| M{m['id']} | {m['kind']} | {m['skills']} | {m['state']} | {d} | {t} |")
     o = r["oracle"]
     lines += [
         "",
@@ -454,3 +516,32 @@ def render_markdown(r: dict) -> str:
         lines.append(f"| {n} | {f(p['nominal'])} | {f(p['perturbed'])} | {rec} |")
     lines += ["", "![rates](rates.png)", ""]
     return "\n".join(lines)
+
+
+def _goal_lines(g: dict) -> list[str]:
+    if "skipped" in g:
+        return ["## Goal detection: not cross-validated", "", g["skipped"], ""]
+    st, hmp = g["st_hmp"], g["hmp"]
+    kind = "a detector per primitive" if st["per_primitive"] else "one detector"
+    lines = [
+        f"## Goal detection ({kind}, {g['samples']} windows of {g['window_frames']} frames, "
+        f"{len(st['fold_accuracy'])}-fold cross-validation; the paper: 77.5% to 100%)",
+        "",
+        "| primitive | ST-HMP | HMP |",
+        "|---|---|---|",
+    ]
+    hmp_of = {p["primitive"]: p for p in hmp["by_primitive"]}
+    for p in st["by_primitive"]:
+        k = p["primitive"]
+        name = "unclustered" if k < 0 else f"skill {k} ({g['primitive_events'].get(str(k), '?')})"
+        h = hmp_of.get(k)
+        hcell = f"{h['accuracy']:.1%} +- {h['accuracy_sd']:.1%}" if h else "-"
+        lines.append(f"| {name} | {p['accuracy']:.1%} +- {p['accuracy_sd']:.1%} | {hcell} |")
+    lines += [
+        f"| all | {st['accuracy']:.1%} +- {st['accuracy_sd']:.1%} "
+        f"| {hmp['accuracy']:.1%} +- {hmp['accuracy_sd']:.1%} |",
+        "",
+        "![goal detection](goal_detection.png)",
+        "",
+    ]
+    return lines
