@@ -158,6 +158,13 @@ def electrode_array(electrodes: np.ndarray) -> np.ndarray:
     return electrodes[:, :, idx]
 
 
+def frame_arrays(electrodes: np.ndarray, vibration: np.ndarray) -> list[np.ndarray]:
+    """One frame's tactile arrays as goal detection reads them: (3, 21) electrodes and (3, 22)
+    vibration -> the three 7 x 3 electrode arrays and the 22 x 3 vibration array."""
+    grid = electrode_array(np.asarray(electrodes)[None])[0]
+    return [grid[f] for f in range(grid.shape[0])] + [np.asarray(vibration).T]
+
+
 #: The 15 hand regions of the contact-state templates (002 §III, METHODS §7): five per
 #: fingertip over :data:`ELECTRODE_GRID` (V1, V2 left out: they only average the others).
 REGION_PARTS = {

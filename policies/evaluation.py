@@ -3,8 +3,9 @@ policy, the oracle's agreement with ground truth, per-mode detection rates, and 
 scores per event (METHODS §2, §5).
 
 Policies: ``open_loop`` (replay of the skill graph), ``retry`` (goal detection by the oracle
-and retry with +1 N, the papers' strategy), ``random`` (a random recovery policy where a goal
-is not detected) and ``rl`` (the learned recovery policy there).
+and retry with +1 N, the papers' strategy), ``retry_tactile`` (the same with each skill's
+ST-HMP goal detector, as 001 runs it; ``benches/bench_goal_replay.py``), ``random`` (a random
+recovery policy where a goal is not detected) and ``rl`` (the learned recovery policy there).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from manigraph.envs.tasks import TaskConfig
 from manigraph.progress import progress
 from manigraph.skills import PlannedSkill
 
-POLICIES = ("open_loop", "retry", "random", "rl")
+POLICIES = ("open_loop", "retry", "retry_tactile", "random", "rl")
 RETRIES = 2
 
 
@@ -86,6 +87,7 @@ def policy_replay(
     graph: ManipulationGraph,
     rl_policy: Callable | None = None,
     seed: int = 0,
+    goal_detectors: dict | None = None,
 ):
     from manigraph.policies.replay import GraphReplay
 
@@ -93,6 +95,10 @@ def policy_replay(
         return GraphReplay(plan, graph, goal_detection=False)
     if name == "retry":
         return GraphReplay(plan, graph, max_retries=RETRIES)
+    if name == "retry_tactile":  # 001's own: the skills' ST-HMP goal detectors, retry +1 N
+        if not goal_detectors:
+            raise ValueError("retry_tactile needs goal detectors (learn.goal_detectors_from)")
+        return GraphReplay(plan, graph, max_retries=RETRIES, goal_detectors=goal_detectors)
     if name == "random":
         rng = np.random.default_rng(seed)
         return GraphReplay(
@@ -115,6 +121,7 @@ def evaluate_policy(
     rl_policy: Callable | None = None,
     failure_case: str | None = None,
     show: bool = True,
+    goal_detectors: dict | None = None,
 ) -> PolicyEvaluation:
     """``n`` nominal and ``n`` perturbed executions on held-out seeds."""
     case = failures.failure_case(config, failure_case)
@@ -125,7 +132,8 @@ def evaluate_policy(
         p = failures.nominal(config, rng) if nominal else case.draw(rng)
         ep = Episode(config, p, int(rng.integers(2**31)))
         try:
-            result, _ = policy_replay(name, plan, graph, rl_policy, seed + k).run(ep)
+            replay = policy_replay(name, plan, graph, rl_policy, seed + k, goal_detectors)
+            result, _ = replay.run(ep)
         finally:
             ep.close()
         rate = ev.nominal if nominal else ev.perturbed

@@ -10,7 +10,7 @@ with the simulator's ground truth afterwards.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -20,6 +20,8 @@ from manigraph.envs.control import Motion
 from manigraph.envs.driver import FRAMES_PER_STEP, Driver
 from manigraph.envs.episodes import Episode, oracle_frame
 from manigraph.envs.exploration import confirm_by_probe
+from manigraph.envs.haptics import frame_arrays
+from manigraph.goals import GoalDetector, GoalStream
 from manigraph.skills import PlannedSkill
 
 #: The goal is checked over the last part of a skill's motion: its success mode must be
@@ -142,7 +144,9 @@ class GraphReplay:
 
     ``goal_detection``: check each skill's goal, the oracle's success verdict over the last 30%
     of its motion, and retry with +1 N up to ``max_retries`` times when it does not come; off,
-    skills run open loop. ``recovery``: a
+    skills run open loop. ``goal_detectors`` (skill -> :class:`manigraph.goals.GoalDetector`)
+    checks those skills' goals by their tactile goal detectors instead, as 001 does: the skill
+    ends as soon as its detector fires in that part of the motion. ``recovery``: a
     policy that takes over, for at most ``recovery_steps`` steps, where a goal was not detected.
     ``stop_at_failure`` ends the replay at the first undetected goal (a recovery environment
     starts there). ``after_skill`` runs after each skill (the explorations of mode discovery).
@@ -160,6 +164,7 @@ class GraphReplay:
         stop_at_failure: bool = False,
         after_skill: Callable[[Episode, int, PlannedSkill], None] | None = None,
         oracle_config: dict | None = None,
+        goal_detectors: Mapping[int, GoalDetector] | None = None,
     ) -> None:
         if graph is None and (goal_detection or recovery is not None):
             raise ValueError("goal detection and recovery need a manipulation graph")
@@ -168,6 +173,7 @@ class GraphReplay:
         self.recovery, self.recovery_steps = recovery, recovery_steps
         self.stop_at_failure, self.after_skill = stop_at_failure, after_skill
         self.oracle_config = oracle_config
+        self.goal_detectors = dict(goal_detectors or {})
 
     def run(self, episode: Episode) -> tuple[ReplayResult, Watch | None]:
         watch = Watch(self.graph, self.oracle_config) if self.graph is not None else None
@@ -224,13 +230,20 @@ class GraphReplay:
             return False
         check_from = int(GOAL_WINDOW_SHARE * motion.frames)
         count = [0]
+        detector = self.goal_detectors.get(ps.skill) if self.goal_detection else None
+        stream = GoalStream(detector) if detector is not None else None
 
         def goal(frame) -> bool:
             count[0] += 1
             watch.feed(oracle_frame(frame)[None, :])
             if count[0] == check_from:
                 watch.reached = False  # only a success seen from here on counts
+            if stream is not None:  # fills its window from the start, checks from check_from
+                arrays = frame_arrays(frame.electrodes, frame.vibration)
+                return stream.feed(arrays, check=count[0] >= check_from)
             return False
 
-        episode.run(motion, goal)
+        fired = episode.run(motion, goal)
+        if stream is not None:
+            return fired
         return self.goal_detection and watch.reached

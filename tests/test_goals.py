@@ -136,3 +136,45 @@ def test_simulated_peg_events_are_detected(tiny_peg_run):
     assert len(samples) >= 30 and [a.shape[2:] for a in samples.arrays] == [(7, 3)] * 3 + [(22, 3)]
     cv = cross_validate(samples, "st-hmp", folds=4, n_atoms=50, dictionary_patches=4000)
     assert cv.accuracy >= 0.85, cv
+
+
+def test_stream_fires_after_the_event_not_before():
+    """Online: frame by frame, the detector fires within a window after an event, and not in
+    the quiet stretch before the first one."""
+    from manigraph.goals import GoalStream
+
+    samples = _synthetic_samples(10)
+    det = GoalDetector(n_atoms=20, dictionary_patches=2000).fit(samples.arrays, samples.label)
+    arrays, events = _pressing_demo(99)
+    stream = GoalStream(det)
+    fired = [stream.feed([a[t] for a in arrays]) for t in range(arrays[0].shape[0])]
+    assert not any(fired[: events[0] - 12])
+    for e in events:
+        assert any(fired[e - 3 : e + WINDOW]), e
+    with pytest.raises(mg.InvalidParameterError, match="window"):
+        GoalStream(det, window=1)
+
+
+def test_skill_execution_with_tactile_goal_detectors(tiny_peg_run):
+    """001's execution: each skill ends when its tactile goal detector fires; in the
+    demonstrated world the replayed graph still inserts the peg."""
+    from manigraph.envs.episodes import Episode
+    from manigraph.envs.tasks import NOMINAL
+    from manigraph.pipeline.learn import goal_detectors_from
+    from manigraph.policies.evaluation import policy_replay
+
+    run = tiny_peg_run
+    cps = [np.asarray(c, dtype=int) for c in run.segmentation()["changepoints"]]
+    detectors = goal_detectors_from(run.demonstrations(), cps, run.skill_graph())
+    assert detectors and set(detectors) <= {p.skill for p in run.plan()}
+    ep = Episode(run.config, NOMINAL, seed=4242)
+    try:
+        replay = policy_replay("retry_tactile", run.plan(), run.graph(), goal_detectors=detectors)
+        result, _ = replay.run(ep)
+    finally:
+        ep.close()
+    assert result.success
+    tactile = [r for r in result.runs if r.skill in detectors]
+    assert tactile and any(r.goal_detected for r in tactile)
+    with pytest.raises(ValueError, match="goal detectors"):
+        policy_replay("retry_tactile", run.plan(), run.graph())

@@ -34,6 +34,32 @@ def test_sparse_and_dense_input_give_the_same_model():
     np.testing.assert_allclose(a.coef_, b.coef_, atol=1e-12)
     assert set(a.predict(X)) <= {"goal", "none"}
     assert a.score(X, y) > 0.95
+    # int64 indices (large scipy matrices) and float32 values give the same model
+    wide = sp.csr_matrix(
+        (X.data.astype(np.float32), X.indices.astype(np.int64), X.indptr.astype(np.int64)),
+        shape=X.shape,
+    )
+    c = mg.LinearSVC().fit(wide, y)
+    np.testing.assert_allclose(c.coef_, mg.LinearSVC().fit(wide.toarray(), y).coef_, atol=1e-12)
+    np.testing.assert_array_equal(c.predict(wide), c.predict(wide.toarray()))
+
+
+def test_bad_sparse_input_is_named():
+    X = sp.random(20, 50, density=0.2, random_state=0, format="csr")
+    y = np.arange(20) % 2
+    bad = X.copy()
+    bad.indices = bad.indices.copy()
+    bad.indices[3] = -1
+    with pytest.raises(mg.ShapeError, match="negative column index"):
+        mg.LinearSVC().fit(bad, y)
+    bad = X.copy()
+    bad.data = bad.data.copy()
+    bad.data[5] = np.nan
+    with pytest.raises(mg.NonFiniteError, match="X"):
+        mg.LinearSVC().fit(bad, y)
+    model = mg.LinearSVC().fit(X, y)
+    with pytest.raises(mg.ShapeError, match="features"):
+        model.predict(sp.random(3, 40, density=0.2, format="csr"))
 
 
 def test_bad_input():

@@ -14,9 +14,11 @@ pub enum Rows<'a> {
         rows: usize,
         cols: usize,
     },
+    /// Column indices as `u32` (scipy's int32 indices reinterpret as they are, without a
+    /// copy: the training matrices of goal detection hold tens of millions of entries).
     Csr {
         data: &'a [f64],
-        indices: &'a [usize],
+        indices: &'a [u32],
         indptr: &'a [usize],
         rows: usize,
         cols: usize,
@@ -74,7 +76,7 @@ impl<'a> Rows<'a> {
                         "inconsistent indptr / indices / data",
                     ));
                 }
-                if let Some(&j) = indices.iter().find(|&&j| j >= cols) {
+                if let Some(&j) = indices.iter().find(|&&j| j as usize >= cols) {
                     return Err(Error::shape("X", format!("column indices below {cols}"), j));
                 }
                 if let Some(p) = data.iter().position(|v| !v.is_finite()) {
@@ -82,7 +84,7 @@ impl<'a> Rows<'a> {
                     return Err(Error::NonFinite {
                         name: "X".into(),
                         row,
-                        col: indices[p],
+                        col: indices[p] as usize,
                         value: data[p],
                     });
                 }
@@ -105,9 +107,26 @@ impl<'a> Rows<'a> {
                 indices,
                 indptr,
                 ..
-            } => (indptr[i]..indptr[i + 1])
-                .map(|p| data[p] * w[indices[p]])
-                .sum(),
+            } => {
+                let (lo, hi) = (indptr[i], indptr[i + 1]);
+                let (values, cols) = (&data[lo..hi], &indices[lo..hi]);
+                // Four running sums: one would chain every add on the one before (a row has
+                // ~17,000 entries in the goal detectors' features).
+                let mut acc = [0.0; 4];
+                let mut chunks = values.chunks_exact(4).zip(cols.chunks_exact(4));
+                for (v, c) in &mut chunks {
+                    for k in 0..4 {
+                        acc[k] += v[k] * w[c[k] as usize];
+                    }
+                }
+                let tail = values.len() - values.len() % 4;
+                let rest: f64 = values[tail..]
+                    .iter()
+                    .zip(&cols[tail..])
+                    .map(|(v, &c)| v * w[c as usize])
+                    .sum();
+                (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest
+            }
         }
     }
 
@@ -126,8 +145,9 @@ impl<'a> Rows<'a> {
                 indptr,
                 ..
             } => {
-                for p in indptr[i]..indptr[i + 1] {
-                    w[indices[p]] += scale * data[p];
+                let (lo, hi) = (indptr[i], indptr[i + 1]);
+                for (v, &c) in data[lo..hi].iter().zip(&indices[lo..hi]) {
+                    w[c as usize] += scale * v;
                 }
             }
         }
@@ -344,7 +364,7 @@ mod tests {
             .count();
         assert_eq!(acc, n);
         let indptr: Vec<usize> = (0..=n).map(|i| i * d).collect();
-        let indices: Vec<usize> = (0..n * d).map(|p| p % d).collect();
+        let indices: Vec<u32> = (0..n * d).map(|p| (p % d) as u32).collect();
         let csr = Rows::Csr {
             data: &data,
             indices: &indices,

@@ -296,6 +296,33 @@ class GoalDetector:
         return sparse.vstack(rows, format="csr")
 
 
+class GoalStream:
+    """Online goal detection, as skill execution uses it (001 §3.2: a primitive ends when its
+    goal detector fires): the last ``window`` frames of the tactile arrays, fed frame by frame.
+    The detector learned windows centred on the event, so it fires about ``window / 2`` frames
+    after the event."""
+
+    def __init__(self, detector: GoalDetector, window: int = WINDOW) -> None:
+        if window < 2:
+            raise InvalidParameterError(f"window = {window}: must be at least 2 frames")
+        self.detector, self.window = detector, window
+        self._frames: list[list[np.ndarray]] = []
+
+    def reset(self) -> None:
+        self._frames.clear()
+
+    def feed(self, arrays: Sequence[np.ndarray], check: bool = True) -> bool:
+        """Adds one frame (one ``(height, width)`` array per tactile array); with ``check``,
+        returns whether the last ``window`` frames show the goal event."""
+        self._frames.append([np.asarray(a, dtype=np.float64) for a in arrays])
+        if len(self._frames) > self.window:
+            del self._frames[0]
+        if not check or len(self._frames) < self.window:
+            return False
+        window = [np.stack([f[k] for f in self._frames]) for k in range(len(arrays))]
+        return self.detector.detects(window)
+
+
 def _patches(a: np.ndarray) -> np.ndarray:
     """Every element's 3 x 3 neighbourhood (edges replicated) of every frame of every window:
     (N * frames * height * width, 9), in the order the Rust coder reads them."""

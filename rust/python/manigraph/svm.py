@@ -7,11 +7,26 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from manigraph._core import LinearSvmModel
+from manigraph._core import LinearSvmModel, ShapeError
 
 
 def _is_sparse(X: object) -> bool:
     return hasattr(X, "indptr") and hasattr(X, "indices") and hasattr(X, "tocsr")
+
+
+def _csr_parts(X) -> tuple:
+    """``X`` as CSR parts the Rust core borrows without copying: float64 values and the
+    column indices as a uint32 view (scipy's int32 indices reinterpret as they are)."""
+    X = X.tocsr()
+    indices = np.asarray(X.indices)
+    if indices.size and int(indices.min()) < 0:
+        raise ShapeError(f"X.indices: negative column index {int(indices.min())}")
+    if indices.dtype != np.int32 and indices.dtype != np.uint32:
+        if indices.size and int(indices.max()) > np.iinfo(np.uint32).max:
+            raise ShapeError(f"X.indices: column index {int(indices.max())} above 2**32 - 1")
+        indices = indices.astype(np.uint32)
+    data = np.ascontiguousarray(X.data, dtype=np.float64)
+    return data, np.ascontiguousarray(indices).view(np.uint32), X.indptr, X.shape
 
 
 class LinearSVC:
@@ -28,8 +43,7 @@ class LinearSVC:
         self._labels, codes = np.unique(y, return_inverse=True)
         kw = dict(c=self.C, tol=self.tol, max_iter=self.max_iter, seed=self.seed)
         if _is_sparse(X):
-            X = X.tocsr()
-            self.model_ = LinearSvmModel.fit_csr(X.data, X.indices, X.indptr, X.shape, codes, **kw)
+            self.model_ = LinearSvmModel.fit_csr(*_csr_parts(X), codes, **kw)
         else:
             self.model_ = LinearSvmModel.fit_dense(X, codes, **kw)
         self.classes_ = self._labels
@@ -40,8 +54,7 @@ class LinearSVC:
 
     def decision_function(self, X: ArrayLike) -> NDArray[np.float64]:
         if _is_sparse(X):
-            X = X.tocsr()
-            scores = self.model_.decision_csr(X.data, X.indices, X.indptr, X.shape)
+            scores = self.model_.decision_csr(*_csr_parts(X))
         else:
             scores = self.model_.decision_dense(X)
         return scores[:, 0] if scores.shape[1] == 1 else scores

@@ -3,19 +3,15 @@
 
 use manigraph_core::Error;
 use manigraph_core::svm::{self as core, Rows, SvmOptions};
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1};
 use pyo3::prelude::*;
 
 use crate::arrays::{matrix, vector};
 use crate::errors::{guarded, to_py};
 
-/// Integer index arrays (CSR indices and offsets), read as int64 without a float detour.
+/// CSR offsets, read as int64 without a float detour (a few thousand of them: copied).
 fn index_vec(py: Python<'_>, name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<usize>> {
-    let arr = py
-        .import("numpy")?
-        .call_method1("ascontiguousarray", (obj, "int64"))?
-        .cast_into::<numpy::PyArray1<i64>>()
-        .map_err(|_| to_py(Error::shape(name, "a 1-D integer array", "something else")))?;
+    let arr = contiguous::<i64>(py, name, obj, "int64")?;
     let ro = arr.readonly();
     ro.as_slice()
         .map_err(|_| to_py(Error::shape(name, "a contiguous array", "a strided one")))?
@@ -27,38 +23,68 @@ fn index_vec(py: Python<'_>, name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec
         .collect()
 }
 
-struct Csr {
-    data: Vec<f64>,
-    indices: Vec<usize>,
+/// A 1-D contiguous numpy array of `dtype`; numpy converts only when it must, so a float64
+/// `X.data` and a uint32 view of scipy's int32 `X.indices` are borrowed as they are.
+fn contiguous<'py, T: numpy::Element>(
+    py: Python<'py>,
+    name: &str,
+    obj: &Bound<'py, PyAny>,
+    dtype: &str,
+) -> PyResult<Bound<'py, PyArray1<T>>> {
+    py.import("numpy")?
+        .call_method1("ascontiguousarray", (obj, dtype))
+        .map_err(|e| {
+            to_py(Error::shape(
+                name,
+                format!("a 1-D {dtype} array"),
+                e.to_string(),
+            ))
+        })?
+        .cast_into::<PyArray1<T>>()
+        .map_err(|_| {
+            to_py(Error::shape(
+                name,
+                format!("a 1-D {dtype} array"),
+                "something else",
+            ))
+        })
+}
+
+/// A CSR matrix whose values and column indices stay in numpy's memory (tens of millions of
+/// entries for the goal detectors' features: copying them cost more than the training).
+struct Csr<'py> {
+    data: PyReadonlyArray1<'py, f64>,
+    indices: PyReadonlyArray1<'py, u32>,
     indptr: Vec<usize>,
     rows: usize,
     cols: usize,
 }
 
-impl Csr {
+impl<'py> Csr<'py> {
     fn read(
-        py: Python<'_>,
-        data: &Bound<'_, PyAny>,
-        indices: &Bound<'_, PyAny>,
-        indptr: &Bound<'_, PyAny>,
+        py: Python<'py>,
+        data: &Bound<'py, PyAny>,
+        indices: &Bound<'py, PyAny>,
+        indptr: &Bound<'py, PyAny>,
         shape: (usize, usize),
     ) -> PyResult<Self> {
         Ok(Self {
-            data: vector(py, "X.data", data)?,
-            indices: index_vec(py, "X.indices", indices)?,
+            data: contiguous::<f64>(py, "X.data", data, "float64")?.readonly(),
+            indices: contiguous::<u32>(py, "X.indices", indices, "uint32")?.readonly(),
             indptr: index_vec(py, "X.indptr", indptr)?,
             rows: shape.0,
             cols: shape.1,
         })
     }
-    fn rows(&self) -> Rows<'_> {
-        Rows::Csr {
-            data: &self.data,
-            indices: &self.indices,
+    fn rows(&self) -> PyResult<Rows<'_>> {
+        let strided = |name: &str| to_py(Error::shape(name, "a contiguous array", "a strided one"));
+        Ok(Rows::Csr {
+            data: self.data.as_slice().map_err(|_| strided("X.data"))?,
+            indices: self.indices.as_slice().map_err(|_| strided("X.indices"))?,
             indptr: &self.indptr,
             rows: self.rows,
             cols: self.cols,
-        }
+        })
     }
 }
 
@@ -136,6 +162,7 @@ impl PyLinearSvm {
         seed: u64,
     ) -> PyResult<Self> {
         let csr = Csr::read(py, data, indices, indptr, shape)?;
+        let rows = csr.rows()?;
         let y = labels(py, y)?;
         let options = SvmOptions {
             c,
@@ -144,7 +171,7 @@ impl PyLinearSvm {
             seed,
             ..SvmOptions::default()
         };
-        let inner = py.detach(|| guarded(|| core::LinearSvm::fit(csr.rows(), &y, &options)))?;
+        let inner = py.detach(|| guarded(|| core::LinearSvm::fit(rows, &y, &options)))?;
         Ok(Self { inner })
     }
 
@@ -173,7 +200,8 @@ impl PyLinearSvm {
         shape: (usize, usize),
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let csr = Csr::read(py, data, indices, indptr, shape)?;
-        let out = guarded(|| self.inner.decision_function(csr.rows()))?;
+        let rows = csr.rows()?;
+        let out = py.detach(|| guarded(|| self.inner.decision_function(rows)))?;
         self.shape(py, out, shape.0)
     }
 

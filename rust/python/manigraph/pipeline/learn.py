@@ -17,7 +17,7 @@ from manigraph.envs.exploration import explore, explores_rotations
 from manigraph.envs.hand import ELECTRODES
 from manigraph.envs.haptics import region_activation
 from manigraph.envs.tasks import NOMINAL, TaskConfig
-from manigraph.goals import GoalSamples, goal_samples
+from manigraph.goals import GoalDetector, GoalSamples, goal_samples
 from manigraph.progress import progress
 from manigraph.segmentation import SegmentationConfig, segment
 from manigraph.skills import PlannedSkill, SegmentTable, learn_skill_graph, segment_table
@@ -83,6 +83,26 @@ def goal_samples_from(
     ]
     prims = [[skill_of.get((d, c), -1) for c in cc] for d, cc in enumerate(cps)]
     return goal_samples([r.tactile_arrays() for r in recordings], cps, prims, seed=seed)
+
+
+def goal_detectors_from(
+    recordings: list[Recording],
+    changepoints: list[np.ndarray],
+    skill_graph: SkillGraph,
+    features: str = "st-hmp",
+    seed: int = 0,
+) -> dict[int, GoalDetector]:
+    """One goal detector per skill, fitted on all of that skill's samples (skill execution's
+    detectors; skills whose goal no changepoint marks get none)."""
+    samples = goal_samples_from(recordings, changepoints, skill_graph, seed=seed)
+    out = {}
+    for k in np.unique(samples.primitive):
+        mine = np.flatnonzero(samples.primitive == k)
+        if k < 0 or len(np.unique(samples.label[mine])) < 2:
+            continue
+        det = GoalDetector(features, seed=seed)
+        out[int(k)] = det.fit([a[mine] for a in samples.arrays], samples.label[mine])
+    return out
 
 
 @dataclass
