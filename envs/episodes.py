@@ -18,7 +18,7 @@ import numpy as np
 
 from manigraph.envs.control import Controller, Motion
 from manigraph.envs.hand import ELECTRODES, FINGERS
-from manigraph.envs.haptics import electrode_array, vibration_array
+from manigraph.envs.haptics import tactile_arrays
 from manigraph.envs.simulation import Frame, Simulation
 from manigraph.envs.tasks import Perturbation, TaskConfig, make_task
 
@@ -64,10 +64,8 @@ class Recording:
         }
 
     def tactile_arrays(self) -> list[np.ndarray]:
-        """The four tactile arrays that ST-HMP reads (METHODS §1): the 7 x 3 electrode array of
-        each finger, (T, 7, 3) each, and the 22 x 3 vibration array of the three fingers."""
-        grid = electrode_array(self.electrodes)
-        return [grid[:, f] for f in range(grid.shape[1])] + [vibration_array(self.vibration)]
+        """The four tactile arrays that ST-HMP reads (``haptics.tactile_arrays``)."""
+        return tactile_arrays(self.electrodes, self.vibration)
 
     def oracle_frames(self) -> np.ndarray:
         """(T, 64): the raw frames the oracle reads (F/T, E1..E19 of each finger, tcp height)."""

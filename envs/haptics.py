@@ -158,11 +158,17 @@ def electrode_array(electrodes: np.ndarray) -> np.ndarray:
     return electrodes[:, :, idx]
 
 
+def tactile_arrays(electrodes: np.ndarray, vibration: np.ndarray) -> list[np.ndarray]:
+    """The four tactile arrays that ST-HMP reads (METHODS §1), from (T, 3, 21) electrodes and
+    (T, 3, 22) vibration: the 7 x 3 electrode array of each finger, (T, 7, 3) each, and the
+    22 x 3 vibration array of the three fingers, (T, 22, 3)."""
+    grid = electrode_array(np.asarray(electrodes))
+    return [grid[:, f] for f in range(grid.shape[1])] + [vibration_array(np.asarray(vibration))]
+
+
 def frame_arrays(electrodes: np.ndarray, vibration: np.ndarray) -> list[np.ndarray]:
-    """One frame's tactile arrays as goal detection reads them: (3, 21) electrodes and (3, 22)
-    vibration -> the three 7 x 3 electrode arrays and the 22 x 3 vibration array."""
-    grid = electrode_array(np.asarray(electrodes)[None])[0]
-    return [grid[f] for f in range(grid.shape[0])] + [np.asarray(vibration).T]
+    """One frame's tactile arrays, (3, 21) electrodes and (3, 22) vibration in."""
+    return [a[0] for a in tactile_arrays(electrodes[None], vibration[None])]
 
 
 #: The 15 hand regions of the contact-state templates (002 §III, METHODS §7): five per

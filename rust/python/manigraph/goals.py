@@ -184,12 +184,8 @@ class GoalDetector:
                 f"dictionary_patches = {dictionary_patches}: at least n_atoms ({n_atoms})"
             )
         self.features, self.n_atoms, self.sparsity = features, n_atoms, sparsity
-        self.C, self.n_iter, self.dictionary_patches, self.seed = (
-            C,
-            n_iter,
-            dictionary_patches,
-            seed,
-        )
+        self.C, self.n_iter, self.seed = C, n_iter, seed
+        self.dictionary_patches = dictionary_patches
         self.dictionaries_: dict[tuple[int, int], np.ndarray] = {}
         self._scalers: list[_Scaler] = []
 
@@ -216,13 +212,13 @@ class GoalDetector:
         self.dictionaries_ = {}
         for shape in dict.fromkeys(a.shape[2:] for a in standard):
             patches = np.concatenate([_patches(a) for a in standard if a.shape[2:] == shape])
+            if len(patches) < self.n_atoms:
+                raise EmptyInputError(
+                    f"arrays of shape {shape}: {len(patches)} neighbourhoods, fewer than "
+                    f"n_atoms ({self.n_atoms}); give more windows or fewer atoms"
+                )
             take = min(self.dictionary_patches, len(patches))
             patches = patches[rng.choice(len(patches), take, replace=False)]
-            if take < self.n_atoms:
-                raise EmptyInputError(
-                    f"arrays of shape {shape}: {take} neighbourhoods, fewer than n_atoms "
-                    f"({self.n_atoms}); give more windows or fewer atoms"
-                )
             ksvd = KSVD(self.n_atoms, self.sparsity, self.n_iter, seed=self.seed)
             self.dictionaries_[shape] = ksvd.fit(patches).dictionary_
         self.svm_ = LinearSVC(C=self.C, seed=self.seed).fit(self._features(standard), labels)
@@ -245,7 +241,7 @@ class GoalDetector:
 
     def detects(self, window: Sequence[np.ndarray]) -> bool:
         """Online use: whether one window (a list of ``(window, height, width)`` arrays)
-        shows the goal event."""
+        shows the goal event (is given label 1, the positives of :func:`goal_samples`)."""
         window = _check_arrays(window, "window")
         return bool(self.predict([a[None] for a in window])[0] == 1)
 
