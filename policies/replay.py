@@ -43,6 +43,7 @@ class Watch:
         self.oracle_graph = graph
         self.n_skills = graph.skill_graph.num_skills
         self.reached = False  # the current skill's success has been seen
+        self.mode = -1  # the mode the oracle's window is in (-1: none yet, or novel)
         self.goal_skill = graph.goal_skill
         # The oracle's verdict on the task: the goal skill's success mode was the last mode
         # entered (a failure entered afterwards takes it back).
@@ -56,9 +57,14 @@ class Watch:
     def skill(self) -> int:
         return self.oracle.skill(0)
 
+    def in_success(self) -> bool:
+        """Whether the oracle's window is in the current skill's success mode now."""
+        return self.mode >= 0 and self.mode == self.oracle_graph.success_mode(self.skill)
+
     def feed(self, frames: np.ndarray) -> dict:
         out = self.oracle.step(frames.reshape(1, -1, frames.shape[-1]))
         j = {k: v[0] for k, v in out.items()}
+        self.mode = int(j["mode"])
         self.reached |= bool(j["success"])
         if j["success"]:
             self.goal_held = self.skill == self.goal_skill
@@ -237,7 +243,10 @@ class GraphReplay:
             count[0] += 1
             watch.feed(oracle_frame(frame)[None, :])
             if count[0] == check_from:
-                watch.reached = False  # only a success seen from here on counts
+                # Only a success held now or entered from here on counts: a skill may reach
+                # its success mode early in the motion (the peg drops into the groove at the
+                # start of the slide) and hold it to the end.
+                watch.reached = watch.in_success()
             if stream is not None:  # fills its window from the start, checks from check_from
                 arrays = frame_arrays(frame.electrodes, frame.vibration)
                 return stream.feed(arrays, check=count[0] >= check_from)
