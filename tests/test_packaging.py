@@ -69,3 +69,37 @@ def test_exactly_one_native_module_is_installed():
     # A stale extension from an older install (another ABI tag) would shadow the new one.
     found = sorted(p.name for p in Path(manigraph.__file__).parent.glob("_core*.so"))
     assert len(found) == 1, found
+
+
+#: Imported only where a user asks for them (networkx export, TensorBoard logs), lazily.
+OPTIONAL_IMPORTS = {"networkx", "tensorboard"}
+
+
+def test_every_third_party_import_is_a_declared_dependency():
+    """A fresh ``pip install .`` must run the pipeline: what the installed package imports
+    is in its own requirements (the test tools bring more, so a test run alone cannot tell)."""
+    import re
+    import sys
+
+    declared = {
+        re.split(r"[\s<>=!~;\[]", r, maxsplit=1)[0].lower().replace("-", "_")
+        for r in importlib.metadata.requires("manigraph") or []
+        if "extra ==" not in r
+    }
+    root = Path(manigraph.__file__).parent
+    missing = {}
+    for f in root.rglob("*.py"):
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module]
+            else:
+                continue
+            for name in names:
+                top = name.split(".")[0]
+                if top in sys.stdlib_module_names or top == "manigraph":
+                    continue
+                if top not in declared and top not in OPTIONAL_IMPORTS:
+                    missing.setdefault(top, str(f.relative_to(root)))
+    assert not missing, f"imported but not in the package's dependencies: {missing}"

@@ -67,19 +67,32 @@ class GoalSamples:
         )
 
 
-def _check_arrays(arrays: Sequence[np.ndarray], what: str) -> list[np.ndarray]:
+def _check_arrays(
+    arrays: Sequence[np.ndarray], what: str, batched: bool = False
+) -> list[np.ndarray]:
+    """Tactile arrays, ``(frames, height, width)`` each or ``(N, frames, height, width)`` when
+    ``batched``, as float64: they agree on their leading axes, are not empty, are finite."""
+    lead = ("sample", "frame") if batched else ("frame",)
+    n = len(lead)
     out = [np.asarray(a, dtype=np.float64) for a in arrays]
     if not out:
         raise EmptyInputError(f"{what}: no tactile arrays")
     for k, a in enumerate(out):
-        if a.ndim != 3:
-            raise ShapeError(f"{what}[{k}]: expected (frames, height, width), got {a.shape}")
-        if a.shape[0] != out[0].shape[0]:
-            raise ShapeError(f"{what}[{k}]: {a.shape[0]} frames, but array 0 has {out[0].shape[0]}")
+        if a.ndim != n + 2:
+            axes = ", ".join(f"{x}s" for x in lead)
+            raise ShapeError(f"{what}[{k}]: expected ({axes}, height, width), got {a.shape}")
+        if a.shape[:n] != out[0].shape[:n]:
+            axes = " x ".join(f"{x}s" for x in lead)
+            raise ShapeError(
+                f"{what}[{k}]: {a.shape[:n]} {axes}, but array 0 has {out[0].shape[:n]}"
+            )
+        if a.shape[0] == 0:
+            raise EmptyInputError(f"{what}[{k}]: no {lead[0]}s")
         bad = np.argwhere(~np.isfinite(a))
         if len(bad):
-            t, i, j = bad[0]
-            raise NonFiniteError(f"{what}[{k}]: non-finite value at frame {t}, element ({i}, {j})")
+            *at, i, j = (int(v) for v in bad[0])
+            where = ", ".join(f"{x} {v}" for x, v in zip(lead, at, strict=True))
+            raise NonFiniteError(f"{what}[{k}]: non-finite value at {where}, element ({i}, {j})")
     return out
 
 
@@ -247,23 +260,7 @@ class GoalDetector:
 
     # -- internals ---------------------------------------------------------------------------
     def _check_batch(self, arrays, what: str, fitted: bool) -> list[np.ndarray]:
-        out = [np.asarray(a, dtype=np.float64) for a in arrays]
-        if not out:
-            raise EmptyInputError(f"{what}: no tactile arrays")
-        for k, a in enumerate(out):
-            if a.ndim != 4:
-                raise ShapeError(f"{what}[{k}]: expected (N, frames, height, width), got {a.shape}")
-            if a.shape[:2] != out[0].shape[:2]:
-                raise ShapeError(
-                    f"{what}[{k}]: {a.shape[:2]} samples x frames, array 0 has {out[0].shape[:2]}"
-                )
-            if a.shape[0] == 0:
-                raise EmptyInputError(f"{what}[{k}]: no samples")
-            if not np.isfinite(a).all():
-                n, t, i, j = np.argwhere(~np.isfinite(a))[0]
-                raise NonFiniteError(
-                    f"{what}[{k}]: non-finite value in sample {n}, frame {t}, element ({i}, {j})"
-                )
+        out = _check_arrays(arrays, what, batched=True)
         if fitted:
             if not self._scalers:
                 raise InvalidParameterError("the goal detector is not fitted: call fit first")

@@ -522,7 +522,7 @@ def _goal_lines(g: dict) -> list[str]:
     if "skipped" in g:
         return ["## Goal detection: not cross-validated", "", g["skipped"], ""]
     st, hmp = g["st_hmp"], g["hmp"]
-    kind = "a detector per primitive" if st["per_primitive"] else "one detector"
+    kind = "a detector per primitive" if st.get("per_primitive") else "one detector"
     lines = [
         f"## Goal detection ({kind}, {g['samples']} windows of {g['window_frames']} frames, "
         f"{len(st['fold_accuracy'])}-fold cross-validation; the paper: 77.5% to 100%)",
