@@ -132,6 +132,8 @@ def test_simulated_peg_events_are_detected(tiny_peg_run):
     from manigraph.pipeline.learn import skill_graph_from
 
     graph, _ = skill_graph_from(recs, cps, run.task)
+    with pytest.raises(mg.ShapeError, match="other data"):
+        goal_samples_from(recs, cps, run.skill_graph())  # learned from 3 of these 8 demos
     samples = goal_samples_from(recs, cps, graph)
     assert len(samples) >= 30 and [a.shape[2:] for a in samples.arrays] == [(7, 3)] * 3 + [(22, 3)]
     cv = cross_validate(samples, "st-hmp", folds=4, n_atoms=50, dictionary_patches=4000)

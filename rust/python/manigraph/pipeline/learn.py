@@ -10,7 +10,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from manigraph._core import ConfigError, ManipulationGraph, SkillGraph, window_features
+from manigraph._core import (
+    ConfigError,
+    ManipulationGraph,
+    ShapeError,
+    SkillGraph,
+    window_features,
+)
 from manigraph.envs import failures
 from manigraph.envs.episodes import Episode, Recording, demonstrate
 from manigraph.envs.exploration import explore, explores_rotations
@@ -73,6 +79,11 @@ def goal_samples_from(
         [r.ft for r in recordings],
         changepoints,
     )
+    if len(skill_graph.assignments) != len(table):
+        raise ShapeError(
+            f"the skill graph assigns {len(skill_graph.assignments)} segments, these "
+            f"demonstrations' changepoints cut {len(table)}: it was learned from other data"
+        )
     skill_of = {
         (int(d), int(e)): int(a)
         for d, e, a in zip(table.demo, table.end, skill_graph.assignments, strict=True)
