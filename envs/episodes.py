@@ -165,6 +165,10 @@ class Episode:
             np.asarray(r["pose"][first:last]),
         )
 
+    def electrodes(self, first: int = 0, last: int | None = None) -> np.ndarray:
+        """(n, 3, 21): the electrodes (E1..E19, V1, V2 per finger) of frames ``first:last``."""
+        return np.asarray(self._rows["electrodes"][first:last])
+
     def recording_success(self) -> bool:
         """Ground truth: whether the task has succeeded so far (evaluation only)."""
         return bool(self.task.success(self.sim, self.history))

@@ -176,10 +176,14 @@ class _KeepBest:
                 self.scored = self.num_timesteps
                 wins = oracle_recoveries(self.model, env)
                 if wins >= self.best:
+                    from manigraph.io import atomic_path, write_json
+
                     self.best = wins
-                    self.model.save(out / "best.zip")
+                    # The policy first, then its score: an interrupted save leaves the old pair.
+                    with atomic_path(out / "best.zip") as tmp:
+                        self.model.save(tmp)
                     record = {"score": wins, "of": SELECTION_EPISODES, "at": self.num_timesteps}
-                    (out / "best.json").write_text(json.dumps(record) + "\n")
+                    write_json(out / "best.json", record)
 
         return KeepBest()
 
@@ -224,7 +228,9 @@ class _Progress:
                 self._on_step()  # the final row
                 if show:
                     print(file=sys.stderr)
-                log.write_text(json.dumps(self.rows, indent=2) + "\n")
+                from manigraph.io import write_json
+
+                write_json(log, self.rows)
 
         return Progress()
 

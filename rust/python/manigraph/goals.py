@@ -56,6 +56,11 @@ class GoalSamples:
     def __len__(self) -> int:
         return int(self.label.shape[0])
 
+    def pair(self) -> NDArray[np.int64]:
+        """Which changepoint each sample belongs to, one id per (demonstration, changepoint):
+        its positive and its negative window share it."""
+        return self.demo * (int(self.changepoint.max()) + 1) + self.changepoint
+
     def subset(self, index: NDArray[np.int64]) -> GoalSamples:
         return GoalSamples(
             [a[index] for a in self.arrays],
@@ -374,19 +379,19 @@ def cross_validate(
     look like another primitive's "not yet"."""
     if folds < 2:
         raise InvalidParameterError(f"folds = {folds}: must be at least 2")
-    groups = np.unique(np.stack([samples.demo, samples.changepoint], axis=1), axis=0)
-    if len(groups) < folds:
-        raise EmptyInputError(f"{len(groups)} changepoints for {folds} folds: too few samples")
+    pair = samples.pair()
+    changepoints = len(np.unique(pair))
+    if changepoints < folds:
+        raise EmptyInputError(f"{changepoints} changepoints for {folds} folds: too few samples")
     fold_of = _fold_assignment(samples, folds, seed)
     accs: list[float] = []
     per: dict[int, list[float]] = {}
     kinds: list = [None]
     if per_primitive:  # a primitive needs two changepoints: one to train on, one to test
-        keys = samples.demo * (int(samples.changepoint.max()) + 1) + samples.changepoint
         kinds = [
             k
             for k in np.unique(samples.primitive)
-            if k >= 0 and len(np.unique(keys[samples.primitive == k])) >= 2
+            if k >= 0 and len(np.unique(pair[samples.primitive == k])) >= 2
         ]
         if not kinds:
             raise EmptyInputError("no primitive has two changepoints: too few samples")
@@ -423,7 +428,7 @@ def _fold_assignment(samples: GoalSamples, folds: int, seed: int) -> NDArray[np.
     """Each changepoint's pair of samples goes to one fold; pairs are dealt round-robin within
     each primitive after a seeded shuffle, so every fold sees every primitive."""
     rng = np.random.default_rng(seed)
-    keys = samples.demo * (int(samples.changepoint.max()) + 1) + samples.changepoint
+    keys = samples.pair()
     pairs, first = np.unique(keys, return_index=True)
     prim = samples.primitive[first]
     fold_of_pair = np.empty(len(pairs), dtype=np.int64)

@@ -395,13 +395,7 @@ impl ModeDetector {
         let d: Vec<f64> = self
             .models
             .iter()
-            .map(|m| {
-                features
-                    .clone()
-                    .map(|j| (x[j] - m.mean[j]) * (x[j] - m.mean[j]) / m.variance[j])
-                    .sum::<f64>()
-                    / n
-            })
+            .map(|m| distance_on(m, x, features.clone()))
             .collect();
         let log_lik = self
             .models
@@ -488,13 +482,19 @@ fn deviation(model: &ModeModel, x: &[f64], j: usize) -> f64 {
     (x[j] - model.mean[j]).abs() / model.variance[j].sqrt()
 }
 
+/// The mean squared standardised distance of `x` from the mode over all features: what the
+/// novelty thresholds are learned on, and what [`ModeDetector::classify`] tests.
 fn distance(model: &ModeModel, x: &[f64]) -> f64 {
-    x.iter()
-        .zip(&model.mean)
-        .zip(&model.variance)
-        .map(|((v, m), s)| (v - m) * (v - m) / s)
+    distance_on(model, x, 0..x.len())
+}
+
+/// The same over the features `features` only.
+fn distance_on(model: &ModeModel, x: &[f64], features: impl Iterator<Item = usize> + Clone) -> f64 {
+    let n = features.clone().count().max(1) as f64;
+    features
+        .map(|j| (x[j] - model.mean[j]) * (x[j] - model.mean[j]) / model.variance[j])
         .sum::<f64>()
-        / x.len() as f64
+        / n
 }
 
 #[cfg(test)]

@@ -610,9 +610,9 @@ impl Oracle {
             && !self
                 .graph
                 .skills
-                .edges
+                .next_skills(at)?
                 .iter()
-                .any(|e| e.from == at && e.to == shown)
+                .any(|&(s, _)| s == shown)
         {
             return Err(Error::invalid(
                 "shown",

@@ -20,7 +20,6 @@ from manigraph._core import (
 from manigraph.envs import failures
 from manigraph.envs.episodes import Episode, Recording, demonstrate
 from manigraph.envs.exploration import explore, explores_rotations
-from manigraph.envs.hand import ELECTRODES
 from manigraph.envs.haptics import region_activation
 from manigraph.envs.tasks import NOMINAL, TaskConfig
 from manigraph.goals import GoalDetector, GoalSamples, goal_samples
@@ -231,8 +230,7 @@ def explore_replays(
             rows["nominal"] += [_n] * len(f)
             rows["execution"] += [_ex] * len(f)
             rows["exploration"] += [len(rows["features"]) - 1] * len(f)
-            el = episode.oracle_frames(first, last)[:, 6 : 6 + 3 * len(ELECTRODES)]
-            act = region_activation(el.reshape(len(el), 3, len(ELECTRODES))).mean(axis=0)
+            act = region_activation(episode.electrodes(first, last)).mean(axis=0)
             rows["regions"] += [act] * len(f)
             states.extend([state] * len(f))
 
