@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from manigraph._core import NonFiniteError, ShapeError
 from manigraph.envs.hand import (
     ELECTRODE_GRID,
     ELECTRODES,
@@ -162,8 +163,16 @@ def tactile_arrays(electrodes: np.ndarray, vibration: np.ndarray) -> list[np.nda
     """The four tactile arrays that ST-HMP reads (METHODS §1), from (T, 3, 21) electrodes and
     (T, 3, 22) vibration: the 7 x 3 electrode array of each finger, (T, 7, 3) each, and the
     22 x 3 vibration array of the three fingers, (T, 22, 3)."""
-    grid = electrode_array(np.asarray(electrodes))
-    return [grid[:, f] for f in range(grid.shape[1])] + [vibration_array(np.asarray(vibration))]
+    electrodes, vibration = np.asarray(electrodes), np.asarray(vibration)
+    fingers = len(FINGERS)
+    if electrodes.ndim != 3 or electrodes.shape[1:] != (fingers, len(ELECTRODES) + 2):
+        raise ShapeError(f"electrodes: expected (T, {fingers}, 21), got {electrodes.shape}")
+    if vibration.shape != (len(electrodes), fingers, 22):
+        raise ShapeError(
+            f"vibration: expected ({len(electrodes)}, {fingers}, 22), got {vibration.shape}"
+        )
+    grid = electrode_array(electrodes)
+    return [grid[:, f] for f in range(grid.shape[1])] + [vibration_array(vibration)]
 
 
 def frame_arrays(electrodes: np.ndarray, vibration: np.ndarray) -> list[np.ndarray]:
@@ -188,7 +197,13 @@ def region_activation(electrodes: np.ndarray) -> np.ndarray:
     templates read (0 at rest, 255 where the electrodes saturate): the mean rise over the
     region's electrodes above the sensor's resting values (its calibration, not task data),
     in units of :data:`ELECTRODE_SATURATION`."""
-    e = np.asarray(electrodes, dtype=float)[:, :, : len(ELECTRODES)]
+    e = np.asarray(electrodes, dtype=float)
+    if e.ndim != 3 or e.shape[1] != len(FINGERS) or e.shape[2] < len(ELECTRODES):
+        raise ShapeError(f"electrodes: expected (T, {len(FINGERS)}, 19 or 21), got {e.shape}")
+    e = e[:, :, : len(ELECTRODES)]
+    if not np.isfinite(e).all():
+        t, f, k = np.argwhere(~np.isfinite(e))[0]
+        raise NonFiniteError(f"electrodes: non-finite value at frame {t}, finger {f}, E{k + 1}")
     rise = (e - electrode_baselines()[None]) / ELECTRODE_SATURATION * 255.0
     names = list(ELECTRODES)
     cols = [

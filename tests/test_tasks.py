@@ -258,3 +258,14 @@ def test_grasp_contact_states_show_in_the_template_regions(nominal):
     for p in held:
         for f in range(3):  # every finger has an active region
             assert set(p[5 * f : 5 * f + 5]) & {"L", "H"}, p
+    import manigraph as mg
+    from manigraph.envs.haptics import tactile_arrays
+
+    with pytest.raises(mg.ShapeError, match="electrodes"):
+        region_activation(rec.electrodes[:, :, :5])
+    bad = rec.electrodes.copy()
+    bad[3, 1, 4] = np.nan
+    with pytest.raises(mg.NonFiniteError, match="frame 3, finger 1, E5"):
+        region_activation(bad)
+    with pytest.raises(mg.ShapeError, match="vibration"):
+        tactile_arrays(rec.electrodes, rec.vibration[:-1])
