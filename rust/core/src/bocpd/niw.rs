@@ -10,6 +10,11 @@
 //! algorithm keeps it proportional to the partially solved `w`, with `1/a_k^2 = 1/a_0^2 +
 //! sum_{j<k} z_j^2`. So one vector does both jobs, and the Mahalanobis term of the predictive
 //! equals the log-determinant increment: one logarithm per run length per step.
+//!
+//! Columns are stored scaled, `L[:, k] = s_k M[:, k]`, and the update writes `M` and `s`: the
+//! new column is `t_k (b_k L[:, k] + z_k w)` with `t_k = 1/sqrt(b_k b_{k+1})`, so storing
+//! `b_k L[:, k] + z_k w` and `s_k = t_k` takes the square root and the division off the serial
+//! column recurrence (they wait for nothing later and overlap the next columns).
 
 use crate::error::{Error, Result, check_finite};
 use crate::special::ln_gamma;
@@ -151,7 +156,8 @@ fn cholesky_packed(a: &[f64], d: usize) -> Result<Vec<f64>> {
 }
 
 /// The NIW observation model for BOCPD: a block holds, for `LANES` runs at once,
-/// `[mean (d) | 1/L_kk (d) | log det Psi (1) | L packed by columns (d(d+1)/2)]`.
+/// `[mean (d) | 1/L_kk (d) | column scales s (d) | log det Psi (1) | M packed by columns
+/// (d(d+1)/2)]`, where `L[i, k] = s_k M[i, k]`.
 #[derive(Debug, Clone)]
 pub struct NiwModel {
     prior: NiwPrior,
@@ -174,6 +180,7 @@ impl NiwModel {
             slot.push(1.0 / chol[off]);
             off += d - k;
         }
+        slot.extend(std::iter::repeat_n(1.0, d));
         let logdet: f64 = {
             let mut s = 0.0;
             let mut off = 0;
@@ -223,8 +230,11 @@ impl NiwModel {
     }
 }
 
+/// The log-determinant's offset in a slot, in units of d (it follows mean, 1/L_kk and s).
+const LOGDET: usize = 3;
+
 fn slot_len(d: usize) -> usize {
-    2 * d + 1 + d * (d + 1) / 2
+    3 * d + 1 + d * (d + 1) / 2
 }
 
 impl ConjugateModel for NiwModel {
@@ -253,9 +263,9 @@ impl ConjugateModel for NiwModel {
         for (k, n) in kappa.0.iter_mut().zip(counts) {
             *k += n.unwrap_or(0) as f64;
         }
-        let mut old_logdet = block[2 * d];
+        let mut old_logdet = block[LOGDET * d];
         if let Some(lane) = fresh {
-            old_logdet.0[lane] = self.prior_slot[2 * d];
+            old_logdet.0[lane] = self.prior_slot[LOGDET * d];
         }
         let w = &mut self.scratch;
         let p = &self.prior_slot;
@@ -330,9 +340,11 @@ unsafe fn absorb_any<V: Vector>(
 /// Returns `u = ln(b_d / b0) = ln(1 + |L^-1 w|^2 / b0)` per lane, which is both the predictive's
 /// Mahalanobis term and the log-determinant increment.
 ///
-/// Column k: `z_k = w_k / L_kk`, `b_{k+1} = b_k + z_k^2`, and with `t = 1/sqrt(b_k b_{k+1})`
-/// the new column is `(b_k t) L + (z_k t) w`, while `w` loses `z_k L` for the solve. The column
-/// recurrence is serial, but each step of it serves all `LANES` runs of the block.
+/// Column k, with `L[:, k] = s_k M[:, k]`: `z_k = w_k / L_kk`, `b_{k+1} = b_k + z_k^2`; `w`
+/// loses `z_k L[:, k] = (z_k s_k) M[:, k]` for the solve, and the new column `t_k (b_k L[:, k] +
+/// z_k w)` is stored as `M[:, k] = (b_k s_k) M[:, k] + z_k w` with `s_k = t_k`, `t_k =
+/// 1/sqrt(b_k b_{k+1})`. Only `z` and `b` carry from column to column; each step of that
+/// recurrence serves all `LANES` runs of the block.
 ///
 /// With `FRESH`, lane `fresh` is read as the prior (`prior` is the prior's slot, element by
 /// element) wherever the block is loaded, which restarts that lane inside the same pass.
@@ -351,10 +363,12 @@ unsafe fn absorb<V: Vector, const FRESH: bool>(
     let d = x.len();
     let (mean, rest) = block.split_at_mut(d);
     let (inv_diag, rest) = rest.split_at_mut(d);
-    let (logdet, chol) = rest.split_at_mut(1);
+    let (scales, rest) = rest.split_at_mut(d);
+    let (logdet, packed) = rest.split_at_mut(1);
     let (p_mean, p_rest) = prior.split_at(d);
     let (p_inv, p_rest) = p_rest.split_at(d);
-    let (p_logdet, p_chol) = p_rest.split_at(1);
+    let (p_scales, p_rest) = p_rest.split_at(d);
+    let (p_logdet, p_packed) = p_rest.split_at(1);
     // SAFETY (for every `ld`): the caller guarantees V's CPU features.
     let ld = |v: &Lanes, p: f64| unsafe {
         let x = V::load(v);
@@ -380,27 +394,23 @@ unsafe fn absorb<V: Vector, const FRESH: bool>(
         let mut off = 0;
         for k in 0..d {
             let len = d - k;
-            let (diag, col) = chol[off..off + len]
-                .split_first_mut()
-                .expect("a column holds at least its diagonal");
-            let (p_diag, p_col) = p_chol[off..off + len]
-                .split_first()
-                .expect("a column holds at least its diagonal");
+            let col = &mut packed[off..off + len];
+            let p_col = &p_packed[off..off + len];
             let inv_k = ld(&inv_diag[k], p_inv[k]);
+            let s_k = ld(&scales[k], p_scales[k]);
             let z = V::load(&w[k]).mul(inv_k);
             let b1 = z.fma(z, b);
-            let t = one.div(b.mul(b1).sqrt());
-            let ic = b.mul(t);
-            let g = z.mul(t);
-            let neg_z = zero.sub(z);
-            ld(diag, *p_diag).mul(b1.mul(t)).store(diag);
-            inv_k.mul(ic).store(&mut inv_diag[k]);
-            for ((li, wi), pl) in col.iter_mut().zip(w[k + 1..].iter_mut()).zip(p_col) {
-                let lo = ld(li, *pl);
+            let neg_e = zero.sub(z.mul(s_k));
+            let c = b.mul(s_k);
+            for ((mi, wi), pm) in col.iter_mut().zip(w[k..].iter_mut()).zip(p_col) {
+                let mo = ld(mi, *pm);
                 let wo = V::load(wi);
-                neg_z.fma(lo, wo).store(wi);
-                g.fma(wo, ic.mul(lo)).store(li);
+                neg_e.fma(mo, wo).store(wi);
+                z.fma(wo, c.mul(mo)).store(mi);
             }
+            let t = one.div(b.mul(b1).sqrt());
+            t.store(&mut scales[k]);
+            inv_k.mul(b.mul(t)).store(&mut inv_diag[k]);
             b = b1;
             off += len;
         }
@@ -482,7 +492,13 @@ mod tests {
                 }
             }
             let expected = cholesky_packed(&a2, d).unwrap();
-            let got: Vec<f64> = block[2 * d + 1..].iter().map(|v| v.0[lane]).collect();
+            let scales: Vec<f64> = block[2 * d..3 * d].iter().map(|v| v.0[lane]).collect();
+            let mut got: Vec<f64> = block[3 * d + 1..].iter().map(|v| v.0[lane]).collect();
+            let mut off = 0;
+            for (k, s) in scales.iter().enumerate() {
+                got[off..off + d - k].iter_mut().for_each(|m| *m *= s);
+                off += d - k;
+            }
             for (g, e) in got.iter().zip(&expected) {
                 assert!((g - e).abs() < 1e-12, "lane {lane}: {g} vs {e}");
             }
