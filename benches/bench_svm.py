@@ -2,6 +2,11 @@
 size of the paper's ST-HMP protocol), manigraph's LinearSVC against scikit-learn's.
 
     python benches/bench_svm.py [--quick]
+
+Both fit and predict the same pre-sliced folds. manigraph's solver runs each row's dot product
+and update on two threads (one per column half) when rows are this wide and the machine has two
+cores (rows of 2,048 entries or more: the full size, not --quick); scikit-learn's liblinear runs
+on one.
 """
 
 from __future__ import annotations
@@ -15,16 +20,26 @@ import scipy.sparse as sp
 import manigraph as mg
 
 
-def cross_validate(model_factory, X, y, folds=5):
+def folds_of(X, y, folds=5):
+    """The folds' train and test matrices, sliced before any timing: row slicing of a scipy
+    CSR matrix is the same cost for both solvers and is not the SVM's work."""
     idx = np.random.default_rng(0).permutation(X.shape[0])
     parts = np.array_split(idx, folds)
-    scores = []
-    t0 = time.perf_counter()
+    out = []
     for k in range(folds):
         test = parts[k]
         train = np.concatenate([parts[j] for j in range(folds) if j != k])
-        model = model_factory().fit(X[train], y[train])
-        scores.append(np.mean(model.predict(X[test]) == y[test]))
+        out.append((X[train], y[train], X[test], y[test]))
+    return out
+
+
+def cross_validate(model_factory, folds):
+    """Wall-clock of fitting and predicting every fold, and the folds' accuracy."""
+    scores = []
+    t0 = time.perf_counter()
+    for x_train, y_train, x_test, y_test in folds:
+        model = model_factory().fit(x_train, y_train)
+        scores.append(np.mean(model.predict(x_test) == y_test))
     return time.perf_counter() - t0, float(np.mean(scores)), float(np.std(scores))
 
 
@@ -38,8 +53,9 @@ def main() -> None:
     X = sp.random(n, d, density=0.1, random_state=0, format="csr", dtype=np.float64)
     w = np.random.default_rng(1).normal(size=d)
     y = (X @ w > np.median(X @ w)).astype(int)
-    t_ours, acc_ours, sd_ours = cross_validate(lambda: mg.LinearSVC(), X, y)
-    t_sk, acc_sk, sd_sk = cross_validate(lambda: SkLinearSVC(random_state=0), X, y)
+    folds = folds_of(X, y)
+    t_ours, acc_ours, sd_ours = cross_validate(lambda: mg.LinearSVC(), folds)
+    t_sk, acc_sk, sd_sk = cross_validate(lambda: SkLinearSVC(random_state=0), folds)
     print(
         f"5-fold CV on {n} x {d} at 10% density: manigraph {t_ours:.2f} s "
         f"(accuracy {acc_ours:.3f} +- {sd_ours:.3f}); scikit-learn LinearSVC {t_sk:.2f} s "

@@ -6,6 +6,8 @@
 use crate::error::{Error, Result, check_finite};
 use crate::rng::SplitMix64;
 
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+
 /// Training rows, dense (row-major) or compressed sparse rows.
 #[derive(Debug, Clone, Copy)]
 pub enum Rows<'a> {
@@ -97,11 +99,7 @@ impl<'a> Rows<'a> {
     #[inline]
     fn dot(&self, i: usize, w: &[f64]) -> f64 {
         match *self {
-            Rows::Dense { data, cols, .. } => data[i * cols..(i + 1) * cols]
-                .iter()
-                .zip(w)
-                .map(|(a, b)| a * b)
-                .sum(),
+            Rows::Dense { data, cols, .. } => dense_dot(&data[i * cols..(i + 1) * cols], w),
             Rows::Csr {
                 data,
                 indices,
@@ -109,35 +107,20 @@ impl<'a> Rows<'a> {
                 ..
             } => {
                 let (lo, hi) = (indptr[i], indptr[i + 1]);
-                let (values, cols) = (&data[lo..hi], &indices[lo..hi]);
-                // Four running sums: one would chain every add on the one before (a row has
-                // ~17,000 entries in the goal detectors' features).
-                let mut acc = [0.0; 4];
-                let mut chunks = values.chunks_exact(4).zip(cols.chunks_exact(4));
-                for (v, c) in &mut chunks {
-                    for k in 0..4 {
-                        acc[k] += v[k] * w[c[k] as usize];
-                    }
-                }
-                let tail = values.len() - values.len() % 4;
-                let rest: f64 = values[tail..]
-                    .iter()
-                    .zip(&cols[tail..])
-                    .map(|(v, &c)| v * w[c as usize])
-                    .sum();
-                (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest
+                sparse_dot(&data[lo..hi], &indices[lo..hi], 0, w)
             }
         }
     }
 
-    /// `w += scale * x_i`.
+    /// Row `i`'s entries in one half of the columns: `(values, columns)` for CSR (columns
+    /// relative to the half's first), or the dense slice.
     #[inline]
-    fn axpy(&self, i: usize, scale: f64, w: &mut [f64]) {
+    fn half(&self, i: usize, half: Half, halves: &Halves) -> RowPart<'a> {
         match *self {
             Rows::Dense { data, cols, .. } => {
-                for (wv, x) in w.iter_mut().zip(&data[i * cols..(i + 1) * cols]) {
-                    *wv += scale * x;
-                }
+                let row = &data[i * cols..(i + 1) * cols];
+                let (lo, hi) = row.split_at(halves.split);
+                RowPart::Dense(if half == Half::Low { lo } else { hi })
             }
             Rows::Csr {
                 data,
@@ -145,10 +128,12 @@ impl<'a> Rows<'a> {
                 indptr,
                 ..
             } => {
-                let (lo, hi) = (indptr[i], indptr[i + 1]);
-                for (v, &c) in data[lo..hi].iter().zip(&indices[lo..hi]) {
-                    w[c as usize] += scale * v;
-                }
+                let (lo, mid, hi) = (indptr[i], halves.mid[i], indptr[i + 1]);
+                let (range, offset) = match half {
+                    Half::Low => (lo..mid, 0),
+                    Half::High => (mid..hi, halves.split as u32),
+                };
+                RowPart::Sparse(&data[range.clone()], &indices[range], offset)
             }
         }
     }
@@ -160,6 +145,120 @@ impl<'a> Rows<'a> {
             }
             Rows::Csr { data, indptr, .. } => {
                 data[indptr[i]..indptr[i + 1]].iter().map(|v| v * v).sum()
+            }
+        }
+    }
+}
+
+/// Entries ahead of the current one whose weight is prefetched: a row's columns are sorted
+/// but ~10 apart, so nearly every entry touches a new cache line of `w`, and the hardware
+/// prefetcher does not follow indexed loads.
+const PREFETCH_AHEAD: usize = 64;
+
+#[inline(always)]
+fn prefetch(w: &[f64], cols: &[u32], offset: u32, at: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(&c) = cols.get(at) {
+        // SAFETY: a prefetch is a hint and never faults; the address lies inside `w` anyway
+        // (indices were validated against the column count).
+        unsafe {
+            use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+            _mm_prefetch::<_MM_HINT_T0>(w.as_ptr().wrapping_add((c - offset) as usize).cast());
+        }
+    }
+}
+
+fn dense_dot(x: &[f64], w: &[f64]) -> f64 {
+    x.iter().zip(w).map(|(a, b)| a * b).sum()
+}
+
+/// `w . x` over sparse entries whose columns, less `offset`, index `w`.
+fn sparse_dot(values: &[f64], cols: &[u32], offset: u32, w: &[f64]) -> f64 {
+    // Four running sums: one would chain every add on the one before (a row has ~17,000
+    // entries in the goal detectors' features).
+    let mut acc = [0.0; 4];
+    let mut chunks = values.chunks_exact(4).zip(cols.chunks_exact(4));
+    for (j, (v, c)) in (&mut chunks).enumerate() {
+        prefetch(w, cols, offset, 4 * j + PREFETCH_AHEAD);
+        for k in 0..4 {
+            acc[k] += v[k] * w[(c[k] - offset) as usize];
+        }
+    }
+    let tail = values.len() - values.len() % 4;
+    let rest: f64 = values[tail..]
+        .iter()
+        .zip(&cols[tail..])
+        .map(|(v, &c)| v * w[(c - offset) as usize])
+        .sum();
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest
+}
+
+/// Which half of the columns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Half {
+    Low,
+    High,
+}
+
+/// The split of every row into two column halves. The solver computes `w . x_i` as the low
+/// half's dot plus the high half's, in that order, whether one thread or two run it, so a fit
+/// gives the same weights on any machine.
+struct Halves {
+    split: usize,
+    /// CSR: per row, the first entry at or past `split`.
+    mid: Vec<usize>,
+}
+
+impl Halves {
+    fn of(x: &Rows<'_>) -> Self {
+        let split = x.cols() / 2;
+        let mid = match *x {
+            Rows::Dense { .. } => Vec::new(),
+            Rows::Csr {
+                indices, indptr, ..
+            } => (0..x.rows())
+                .map(|i| {
+                    let (lo, hi) = (indptr[i], indptr[i + 1]);
+                    lo + indices[lo..hi].partition_point(|&c| (c as usize) < split)
+                })
+                .collect(),
+        };
+        Self { split, mid }
+    }
+}
+
+/// One row's entries in one half of the columns.
+#[derive(Clone, Copy)]
+enum RowPart<'a> {
+    Dense(&'a [f64]),
+    Sparse(&'a [f64], &'a [u32], u32),
+}
+
+impl RowPart<'_> {
+    #[inline]
+    fn dot(self, w: &[f64]) -> f64 {
+        match self {
+            RowPart::Dense(x) => dense_dot(x, w),
+            RowPart::Sparse(v, c, offset) => sparse_dot(v, c, offset, w),
+        }
+    }
+
+    /// `w += scale * x`.
+    #[inline]
+    fn axpy(self, scale: f64, w: &mut [f64]) {
+        match self {
+            RowPart::Dense(x) => {
+                for (wv, xv) in w.iter_mut().zip(x) {
+                    *wv += scale * xv;
+                }
+            }
+            RowPart::Sparse(values, cols, offset) => {
+                for (j, (v, &c)) in values.iter().zip(cols).enumerate() {
+                    if j % 4 == 0 {
+                        prefetch(w, cols, offset, j + PREFETCH_AHEAD);
+                    }
+                    w[(c - offset) as usize] += scale * v;
+                }
             }
         }
     }
@@ -200,43 +299,248 @@ pub struct LinearSvm {
     cols: usize,
 }
 
+/// Rows with at least this many entries on average are solved on two threads, one per column
+/// half (the goal detectors' rows hold ~17,000): below it, handing each row's dot product across
+/// would cost more than it saves.
+const PARALLEL_MIN_ROW_ENTRIES: usize = 2048;
+
+/// The dual variables and the coordinate step of dual coordinate descent for the
+/// squared-hinge SVM with labels y in {-1, +1}.
+struct Dual<'a> {
+    y: &'a [f64],
+    qii: Vec<f64>,
+    alpha: Vec<f64>,
+    diag: f64,
+    bias: f64,
+    b: f64,
+    pg_max: f64,
+    pg_min: f64,
+}
+
+impl<'a> Dual<'a> {
+    fn new(x: &Rows<'_>, y: &'a [f64], opt: &SvmOptions) -> Self {
+        let diag = 0.5 / opt.c;
+        Self {
+            y,
+            qii: (0..x.rows())
+                .map(|i| x.norm2(i) + opt.bias * opt.bias + diag)
+                .collect(),
+            alpha: vec![0.0; x.rows()],
+            diag,
+            bias: opt.bias,
+            b: 0.0,
+            pg_max: f64::NEG_INFINITY,
+            pg_min: f64::INFINITY,
+        }
+    }
+
+    fn start_epoch(&mut self) {
+        (self.pg_max, self.pg_min) = (f64::NEG_INFINITY, f64::INFINITY);
+    }
+
+    /// Optimises row i's dual variable given `w . x_i`; returns the step `delta` to add times
+    /// `x_i` to `w` (exactly 0: nothing to add).
+    fn step(&mut self, i: usize, dot: f64) -> f64 {
+        let (y, alpha) = (self.y[i], self.alpha[i]);
+        let g = y * (dot + self.b * self.bias) - 1.0 + self.diag * alpha;
+        let pg = if alpha == 0.0 { g.min(0.0) } else { g };
+        self.pg_max = self.pg_max.max(pg);
+        self.pg_min = self.pg_min.min(pg);
+        if pg.abs() <= 1e-12 {
+            return 0.0;
+        }
+        self.alpha[i] = (alpha - g / self.qii[i]).max(0.0);
+        let delta = (self.alpha[i] - alpha) * y;
+        self.b += delta * self.bias;
+        delta
+    }
+
+    fn converged(&self, tol: f64) -> bool {
+        self.pg_max - self.pg_min <= tol
+    }
+}
+
+/// Each epoch visits the rows in a fresh seeded order; both threads draw the same orders.
+fn shuffle(order: &mut [usize], rng: &mut SplitMix64) {
+    for i in (1..order.len()).rev() {
+        order.swap(i, rng.below(i + 1));
+    }
+}
+
 /// Dual coordinate descent for the squared-hinge SVM with labels y in {-1, +1}.
 fn solve(x: &Rows<'_>, y: &[f64], opt: &SvmOptions) -> (Vec<f64>, f64, usize) {
-    let (n, d) = (x.rows(), x.cols());
-    let diag = 0.5 / opt.c;
-    let mut w = vec![0.0; d];
-    let mut b = 0.0;
-    let mut alpha = vec![0.0; n];
-    let qii: Vec<f64> = (0..n)
-        .map(|i| x.norm2(i) + opt.bias * opt.bias + diag)
-        .collect();
-    let mut order: Vec<usize> = (0..n).collect();
+    let halves = Halves::of(x);
+    let entries = match *x {
+        Rows::Dense { data, .. } => data.len(),
+        Rows::Csr { data, .. } => data.len(),
+    };
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if cores >= 2 && entries / x.rows() >= PARALLEL_MIN_ROW_ENTRIES {
+        solve_on_two_threads(x, y, opt, &halves)
+    } else {
+        solve_serial(x, y, opt, &halves)
+    }
+}
+
+fn solve_serial(
+    x: &Rows<'_>,
+    y: &[f64],
+    opt: &SvmOptions,
+    halves: &Halves,
+) -> (Vec<f64>, f64, usize) {
+    let mut w = vec![0.0; x.cols()];
+    let mut dual = Dual::new(x, y, opt);
+    let mut order: Vec<usize> = (0..x.rows()).collect();
     let mut rng = SplitMix64::new(opt.seed);
     let mut epochs = 0;
     while epochs < opt.max_iter {
         epochs += 1;
-        for i in (1..n).rev() {
-            order.swap(i, rng.below(i + 1));
-        }
-        let (mut pg_max, mut pg_min) = (f64::NEG_INFINITY, f64::INFINITY);
+        shuffle(&mut order, &mut rng);
+        dual.start_epoch();
         for &i in &order {
-            let g = y[i] * (x.dot(i, &w) + b * opt.bias) - 1.0 + diag * alpha[i];
-            let pg = if alpha[i] == 0.0 { g.min(0.0) } else { g };
-            pg_max = pg_max.max(pg);
-            pg_min = pg_min.min(pg);
-            if pg.abs() > 1e-12 {
-                let old = alpha[i];
-                alpha[i] = (old - g / qii[i]).max(0.0);
-                let delta = (alpha[i] - old) * y[i];
-                x.axpy(i, delta, &mut w);
-                b += delta * opt.bias;
+            let (lo, hi) = (x.half(i, Half::Low, halves), x.half(i, Half::High, halves));
+            let (w_lo, w_hi) = w.split_at_mut(halves.split);
+            let delta = dual.step(i, lo.dot(w_lo) + hi.dot(w_hi));
+            if delta != 0.0 {
+                lo.axpy(delta, w_lo);
+                hi.axpy(delta, w_hi);
             }
         }
-        if pg_max - pg_min <= opt.tol {
+        if dual.converged(opt.tol) {
             break;
         }
     }
-    (w, b * opt.bias, epochs)
+    (w, dual.b * opt.bias, epochs)
+}
+
+/// What the two threads hand each other: per row, the high half's dot (worker to main) and the
+/// step (main to worker), each published with the count of rows done so far.
+struct Mailbox {
+    partial: AtomicU64,
+    partial_seq: AtomicUsize,
+    delta: AtomicU64,
+    delta_seq: AtomicUsize,
+    /// The worker may start epoch e once this exceeds e; `STOP` ends it.
+    epochs_open: AtomicUsize,
+    /// Set when either side leaves early (a panic), so the other stops waiting.
+    abort: AtomicBool,
+}
+
+const STOP: usize = usize::MAX;
+
+impl Mailbox {
+    /// Spins until `ready` holds (or the other side aborted: false).
+    fn wait(&self, ready: impl Fn() -> bool) -> bool {
+        let mut spins = 0u32;
+        while !ready() {
+            if self.abort.load(Ordering::Relaxed) {
+                return false;
+            }
+            spins += 1;
+            if spins < 2000 {
+                std::hint::spin_loop();
+            } else {
+                std::thread::yield_now();
+            }
+        }
+        true
+    }
+}
+
+/// Sets `abort` when dropped during a panic.
+struct AbortOnUnwind<'a>(&'a Mailbox);
+
+impl Drop for AbortOnUnwind<'_> {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            self.0.abort.store(true, Ordering::Relaxed);
+        }
+    }
+}
+
+/// The same iterations as [`solve_serial`], with the high column half's dot products and
+/// updates on a second thread: each thread owns its half of `w`, and the two meet once per
+/// row to add the halves' dots.
+fn solve_on_two_threads(
+    x: &Rows<'_>,
+    y: &[f64],
+    opt: &SvmOptions,
+    halves: &Halves,
+) -> (Vec<f64>, f64, usize) {
+    let mut w = vec![0.0; x.cols()];
+    let mut dual = Dual::new(x, y, opt);
+    let mailbox = Mailbox {
+        partial: AtomicU64::new(0),
+        partial_seq: AtomicUsize::new(0),
+        delta: AtomicU64::new(0),
+        delta_seq: AtomicUsize::new(0),
+        epochs_open: AtomicUsize::new(0),
+        abort: AtomicBool::new(false),
+    };
+    let (w_lo, w_hi) = w.split_at_mut(halves.split);
+    let n = x.rows();
+    let mut epochs = 0;
+    std::thread::scope(|scope| {
+        let mb = &mailbox;
+        scope.spawn(move || {
+            let _guard = AbortOnUnwind(mb);
+            let mut order: Vec<usize> = (0..n).collect();
+            let mut rng = SplitMix64::new(opt.seed);
+            let mut done = 0;
+            for epoch in 0.. {
+                if !mb.wait(|| mb.epochs_open.load(Ordering::Acquire) > epoch) {
+                    return;
+                }
+                if mb.epochs_open.load(Ordering::Acquire) == STOP {
+                    return;
+                }
+                shuffle(&mut order, &mut rng);
+                for &i in &order {
+                    let hi = x.half(i, Half::High, halves);
+                    mb.partial.store(hi.dot(w_hi).to_bits(), Ordering::Relaxed);
+                    done += 1;
+                    mb.partial_seq.store(done, Ordering::Release);
+                    if !mb.wait(|| mb.delta_seq.load(Ordering::Acquire) == done) {
+                        return;
+                    }
+                    let delta = f64::from_bits(mb.delta.load(Ordering::Relaxed));
+                    if delta != 0.0 {
+                        hi.axpy(delta, w_hi);
+                    }
+                }
+            }
+        });
+        let _guard = AbortOnUnwind(mb);
+        let mut order: Vec<usize> = (0..n).collect();
+        let mut rng = SplitMix64::new(opt.seed);
+        let mut done = 0;
+        'epochs: while epochs < opt.max_iter {
+            mb.epochs_open.store(epochs + 1, Ordering::Release);
+            epochs += 1;
+            shuffle(&mut order, &mut rng);
+            dual.start_epoch();
+            for &i in &order {
+                let lo = x.half(i, Half::Low, halves);
+                let dot_lo = lo.dot(w_lo);
+                done += 1;
+                if !mb.wait(|| mb.partial_seq.load(Ordering::Acquire) == done) {
+                    break 'epochs;
+                }
+                let dot_hi = f64::from_bits(mb.partial.load(Ordering::Relaxed));
+                let delta = dual.step(i, dot_lo + dot_hi);
+                mb.delta.store(delta.to_bits(), Ordering::Relaxed);
+                mb.delta_seq.store(done, Ordering::Release);
+                if delta != 0.0 {
+                    lo.axpy(delta, w_lo);
+                }
+            }
+            if dual.converged(opt.tol) {
+                break;
+            }
+        }
+        mb.epochs_open.store(STOP, Ordering::Release);
+    });
+    (w, dual.b * opt.bias, epochs)
 }
 
 impl LinearSvm {
@@ -334,6 +638,41 @@ impl LinearSvm {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The two-thread solver runs the serial solver's arithmetic: same weights to the bit, so a
+    /// fit does not depend on the machine's core count.
+    #[test]
+    fn two_threads_give_the_serial_weights_exactly() {
+        let mut rng = SplitMix64::new(5);
+        let (n, d) = (60, 3000);
+        let (mut data, mut indices, mut indptr, mut y) =
+            (Vec::new(), Vec::new(), vec![0], Vec::new());
+        for i in 0..n {
+            for j in 0..d {
+                if rng.next_f64() < 0.3 {
+                    let shift = if i % 2 == 1 && j % 7 == 0 { 0.5 } else { 0.0 };
+                    data.push(rng.next_f64() + shift);
+                    indices.push(j as u32);
+                }
+            }
+            indptr.push(data.len());
+            y.push(if i % 2 == 1 { 1.0 } else { -1.0 });
+        }
+        let x = Rows::Csr {
+            data: &data,
+            indices: &indices,
+            indptr: &indptr,
+            rows: n,
+            cols: d,
+        };
+        let halves = Halves::of(&x);
+        let opt = SvmOptions::default();
+        let (w1, b1, e1) = solve_serial(&x, &y, &opt, &halves);
+        let (w2, b2, e2) = solve_on_two_threads(&x, &y, &opt, &halves);
+        assert!(e1 > 1);
+        assert_eq!((e1, b1.to_bits()), (e2, b2.to_bits()));
+        assert!(w1.iter().zip(&w2).all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
 
     #[test]
     fn separates_two_blobs_dense_and_sparse_alike() {
