@@ -177,6 +177,10 @@ class Episode:
         """Ground truth of the present frame (evaluation only)."""
         return self._states[-1] if self._states else self.task.contact_state(self.sim)
 
+    def contact_states(self, first: int = 0, last: int | None = None) -> list[dict[str, bool]]:
+        """Ground truth of frames ``first:last`` (evaluation only)."""
+        return self._states[first:last]
+
     def run(self, motion: Motion, goal: Callable[[Frame], bool] | None = None) -> bool:
         """Runs one motion, recording it; returns whether ``goal`` ended it early."""
         self.motions.append((motion.name, self.frames))

@@ -318,6 +318,7 @@ class PegTask(Task):
         self.board_xy = sim.data.body("board").xpos[:2].copy()
         corner = scenes.corner_point(self.config.groove)
         self.corner = None if corner is None else corner + self.board_xy
+        self.path = scenes.groove_path(self.config.groove) + self.board_xy
 
     def demonstration(self, sim, scene, rng):
         # The teacher follows the groove they see (the board where the robot was shown it).
@@ -372,6 +373,14 @@ class PegTask(Task):
             "groove_entry": tip[2] < scenes.BOARD_TOP - scenes.GROOVE_DEPTH / 2,
             "hole_top": tip[2] < floor - 0.001,
             "hole_bottom": tip[2] < bottom + 0.0005,
+            # The peg inside the groove's width (its 0.75 mm of play and 0.5 mm more), however
+            # deep: where a peg pushed across the groove's edge ends up, though it may hang
+            # shallower than groove_entry's half depth. Not an event of the task.
+            "over_groove": bool(
+                tip[2] < scenes.BOARD_TOP
+                and distance_to_path(tip[:2], self.path)
+                < scenes.GROOVE_WIDTH / 2 - scenes.PEG_RADIUS + 0.0005
+            ),
         }
         if self.corner is not None:
             reach = 0.0015  # the tip's centre gets within ~1 mm of the corner, no closer
@@ -383,6 +392,14 @@ class PegTask(Task):
     def success(self, sim, history):
         bottom = scenes.BOARD_TOP - scenes.GROOVE_DEPTH - scenes.HOLE_DEPTH
         return bool(sim.data.site_xpos[self.tip][2] < bottom + 0.001)
+
+
+def distance_to_path(point: np.ndarray, path: np.ndarray) -> float:
+    """Distance from a point to a polyline (N, 2)."""
+    a, b = path[:-1], path[1:]
+    ab = b - a
+    t = np.clip(np.einsum("ij,ij->i", point - a, ab) / np.einsum("ij,ij->i", ab, ab), 0.0, 1.0)
+    return float(np.min(np.linalg.norm(a + t[:, None] * ab - point, axis=1)))
 
 
 def make_task(config: TaskConfig) -> Task:

@@ -175,9 +175,10 @@ def mode_detection(
 ):
     """Per-mode detection rates on held-out explorations (METHODS §5).
 
-    Each mode is named by the ground-truth contact state most of its training explorations
-    had; a held-out exploration of that state counts as detected when the detector's verdict
-    on it (the mean of its windows) is that mode.
+    Each mode is named by the ground-truth state most of its training explorations probed
+    (``learn.exploration_state``: the contact at rest and the first change the exploratory
+    movements brought about); a held-out exploration of that state counts as detected when the
+    detector's verdict on it (the mean of its windows) is that mode.
 
     With the training explorations ``train`` (recorded with region activations), the
     contact-state templates of 002 are measured beside the spectral detector

@@ -81,3 +81,26 @@ def test_training_configs_are_validated(tmp_path):
         load_algo_config("ppo", "manigraph/Nothing-v0")
     with pytest.raises(TrainingConfigError, match="unknown algorithm"):
         load_algo_config("dqn", "manigraph/PegInHoleRecovery-v0")
+
+
+def test_exploration_state_names_the_contact_at_rest_and_what_the_movements_reached():
+    from manigraph.pipeline.learn import EXPLORATION_HOLD, exploration_state
+
+    rest = 20
+    on_surface = {"surface_contact": True, "groove_entry": False, "over_groove": False}
+    slid_in = {**on_surface, "over_groove": True}
+    at_rest = [on_surface] * rest
+    assert exploration_state(at_rest + [on_surface] * 50, rest) == "surface_contact"
+    reached = at_rest + [on_surface] * 5 + [slid_in] * EXPLORATION_HOLD
+    assert exploration_state(reached, rest) == "surface_contact then over_groove"
+    # Only the first change names it: sliding further in, to groove_entry's depth, is the same.
+    deeper = reached + [{**slid_in, "groove_entry": True}] * EXPLORATION_HOLD
+    assert exploration_state(deeper, rest) == "surface_contact then over_groove"
+    # Held for less than EXPLORATION_HOLD frames, or flickering, a flag is not reached ...
+    flicker = [slid_in if k % 2 else on_surface for k in range(4 * EXPLORATION_HOLD)]
+    assert exploration_state(at_rest + flicker, rest) == "surface_contact"
+    # ... and one frame without contact at rest does not change the state at rest.
+    lost = {**on_surface, "surface_contact": False}
+    assert exploration_state([lost] + at_rest[1:] + [on_surface] * 30, rest) == "surface_contact"
+    free = {"surface_contact": False, "groove_entry": False, "over_groove": False}
+    assert exploration_state([free] * 40, rest) == "free"

@@ -137,6 +137,30 @@ def test_perturbations_unknown_to_the_replay_produce_the_papers_failures(
     assert missing not in dict(rec.events)
 
 
+def test_over_groove_says_whether_the_peg_is_inside_the_grooves_width():
+    from manigraph.envs.tasks import distance_to_path
+
+    path = np.array([[-0.06, 0.0], [0.0, 0.0]])
+    assert distance_to_path(np.array([-0.03, 0.002]), path) == pytest.approx(0.002)
+    assert distance_to_path(np.array([0.003, 0.004]), path) == pytest.approx(0.005)
+    cfg = config_for("peg-straight")
+    ep = Episode(cfg, seed=0)
+    try:
+        motions = ep.task.demonstration(ep.sim, ep.scene, np.random.default_rng(0))
+        seen = []
+        for m in motions:
+            ep.run(m)
+            seen.append((m.name, ep.contact_state()["over_groove"]))
+        rec = ep.recording()
+    finally:
+        ep.close()
+    assert rec.success
+    # On the surface before the groove it is not over the groove; sliding in it and in the hole
+    # it is.
+    assert dict(seen)["touch"] is False
+    assert seen[-1] == ("insert", True) and seen[-2][1] is True
+
+
 def test_same_seed_same_signals_other_seed_other_signals():
     cfg = TaskConfig("peg", groove="straight")
 

@@ -7,6 +7,7 @@ use crate::error::{Error, Result, check_finite};
 use crate::rng::SplitMix64;
 
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
 
 /// Training rows, dense (row-major) or compressed sparse rows.
 #[derive(Debug, Clone, Copy)]
@@ -370,47 +371,169 @@ fn shuffle(order: &mut [usize], rng: &mut SplitMix64) {
 /// Dual coordinate descent for the squared-hinge SVM with labels y in {-1, +1}.
 fn solve(x: &Rows<'_>, y: &[f64], opt: &SvmOptions) -> (Vec<f64>, f64, usize) {
     let halves = Halves::of(x);
+    let mut descent = Descent::new(x, y, opt, &halves);
     let entries = match *x {
         Rows::Dense { data, .. } => data.len(),
         Rows::Csr { data, .. } => data.len(),
     };
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     if cores >= 2 && entries / x.rows() >= PARALLEL_MIN_ROW_ENTRIES {
-        solve_on_two_threads(x, y, opt, &halves)
-    } else {
-        solve_serial(x, y, opt, &halves)
+        descent.epochs_on_two_threads();
     }
+    while !descent.finished() {
+        descent.serial_epoch();
+    }
+    (descent.w, descent.dual.b * opt.bias, descent.epochs)
 }
 
-fn solve_serial(
-    x: &Rows<'_>,
-    y: &[f64],
-    opt: &SvmOptions,
-    halves: &Halves,
-) -> (Vec<f64>, f64, usize) {
-    let mut w = vec![0.0; x.cols()];
-    let mut dual = Dual::new(x, y, opt);
-    let mut order: Vec<usize> = (0..x.rows()).collect();
-    let mut rng = SplitMix64::new(opt.seed);
-    let mut epochs = 0;
-    while epochs < opt.max_iter {
-        epochs += 1;
-        shuffle(&mut order, &mut rng);
-        dual.start_epoch();
-        for &i in &order {
+/// When the threads spend more than this share of an epoch waiting for each other (another
+/// process holds the second core), the remaining epochs run on one thread: the arithmetic is
+/// the same either way, so the switch does not change the result.
+const MAX_WAITING_SHARE: f64 = 0.25;
+
+/// The state of a fit between epochs, so that epochs on two threads and on one can follow
+/// each other.
+struct Descent<'a> {
+    x: &'a Rows<'a>,
+    halves: &'a Halves,
+    opt: &'a SvmOptions,
+    w: Vec<f64>,
+    dual: Dual<'a>,
+    order: Vec<usize>,
+    rng: SplitMix64,
+    epochs: usize,
+    converged: bool,
+}
+
+impl<'a> Descent<'a> {
+    fn new(x: &'a Rows<'a>, y: &'a [f64], opt: &'a SvmOptions, halves: &'a Halves) -> Self {
+        Self {
+            x,
+            halves,
+            opt,
+            w: vec![0.0; x.cols()],
+            dual: Dual::new(x, y, opt),
+            order: (0..x.rows()).collect(),
+            rng: SplitMix64::new(opt.seed),
+            epochs: 0,
+            converged: false,
+        }
+    }
+
+    fn finished(&self) -> bool {
+        self.converged || self.epochs >= self.opt.max_iter
+    }
+
+    fn serial_epoch(&mut self) {
+        let (x, halves) = (self.x, self.halves);
+        self.epochs += 1;
+        shuffle(&mut self.order, &mut self.rng);
+        self.dual.start_epoch();
+        let (w_lo, w_hi) = self.w.split_at_mut(halves.split);
+        for &i in &self.order {
             let (lo, hi) = (x.half(i, Half::Low, halves), x.half(i, Half::High, halves));
-            let (w_lo, w_hi) = w.split_at_mut(halves.split);
-            let delta = dual.step(i, lo.dot(w_lo) + hi.dot(w_hi));
+            let delta = self.dual.step(i, lo.dot(w_lo) + hi.dot(w_hi));
             if delta != 0.0 {
                 lo.axpy(delta, w_lo);
                 hi.axpy(delta, w_hi);
             }
         }
-        if dual.converged(opt.tol) {
-            break;
-        }
+        self.converged = self.dual.converged(self.opt.tol);
     }
-    (w, dual.b * opt.bias, epochs)
+
+    /// Epochs as [`Descent::serial_epoch`] runs them, with the high column half's dot products
+    /// and updates on a second thread: each thread owns its half of `w`, and the two meet once
+    /// per row to add the halves' dots. Returns when finished or when waiting costs more than
+    /// [`MAX_WAITING_SHARE`] of an epoch.
+    fn epochs_on_two_threads(&mut self) {
+        let (x, halves, opt) = (self.x, self.halves, self.opt);
+        let mailbox = Mailbox {
+            partial: AtomicU64::new(0),
+            partial_seq: AtomicUsize::new(0),
+            delta: AtomicU64::new(0),
+            delta_seq: AtomicUsize::new(0),
+            epochs_open: AtomicUsize::new(0),
+            abort: AtomicBool::new(false),
+        };
+        // The worker draws the same row orders from copies of the same generator.
+        let (mut worker_order, mut worker_rng) = (self.order.clone(), self.rng.clone());
+        let (w_lo, w_hi) = self.w.split_at_mut(halves.split);
+        let (dual, order, rng) = (&mut self.dual, &mut self.order, &mut self.rng);
+        let (epochs, converged) = (&mut self.epochs, &mut self.converged);
+        std::thread::scope(|scope| {
+            let mb = &mailbox;
+            scope.spawn(move || {
+                let _guard = AbortOnUnwind(mb);
+                let mut done = 0;
+                for epoch in 0.. {
+                    if !mb.wait(|| mb.epochs_open.load(Ordering::Acquire) > epoch) {
+                        return;
+                    }
+                    if mb.epochs_open.load(Ordering::Acquire) == STOP {
+                        return;
+                    }
+                    shuffle(&mut worker_order, &mut worker_rng);
+                    for &i in &worker_order {
+                        let hi = x.half(i, Half::High, halves);
+                        mb.partial.store(hi.dot(w_hi).to_bits(), Ordering::Relaxed);
+                        done += 1;
+                        mb.partial_seq.store(done, Ordering::Release);
+                        if !mb.wait(|| mb.delta_seq.load(Ordering::Acquire) == done) {
+                            return;
+                        }
+                        let delta = f64::from_bits(mb.delta.load(Ordering::Relaxed));
+                        if delta != 0.0 {
+                            hi.axpy(delta, w_hi);
+                        }
+                    }
+                }
+            });
+            let _guard = AbortOnUnwind(mb);
+            let (mut done, mut slow_epochs) = (0, 0);
+            for epoch in 0.. {
+                if *converged || *epochs >= opt.max_iter {
+                    break;
+                }
+                mb.epochs_open.store(epoch + 1, Ordering::Release);
+                *epochs += 1;
+                shuffle(order, rng);
+                dual.start_epoch();
+                let started = Instant::now();
+                let mut waiting = Duration::ZERO;
+                for &i in order.iter() {
+                    let lo = x.half(i, Half::Low, halves);
+                    let dot_lo = lo.dot(w_lo);
+                    done += 1;
+                    let asked = Instant::now();
+                    if !mb.wait(|| mb.partial_seq.load(Ordering::Acquire) == done) {
+                        return;
+                    }
+                    waiting += asked.elapsed();
+                    let dot_hi = f64::from_bits(mb.partial.load(Ordering::Relaxed));
+                    let delta = dual.step(i, dot_lo + dot_hi);
+                    mb.delta.store(delta.to_bits(), Ordering::Release);
+                    mb.delta_seq.store(done, Ordering::Release);
+                    if delta != 0.0 {
+                        lo.axpy(delta, w_lo);
+                    }
+                }
+                *converged = dual.converged(opt.tol);
+                // The first epoch also pages `w` in; after it, two slow epochs in a row mean
+                // the other core is taken.
+                let slow =
+                    waiting.as_secs_f64() > MAX_WAITING_SHARE * started.elapsed().as_secs_f64();
+                slow_epochs = if slow && epoch > 0 {
+                    slow_epochs + 1
+                } else {
+                    0
+                };
+                if slow_epochs == 2 {
+                    break;
+                }
+            }
+            mb.epochs_open.store(STOP, Ordering::Release);
+        });
+    }
 }
 
 /// What the two threads hand each other: per row, the high half's dot (worker to main) and the
@@ -456,91 +579,6 @@ impl Drop for AbortOnUnwind<'_> {
             self.0.abort.store(true, Ordering::Relaxed);
         }
     }
-}
-
-/// The same iterations as [`solve_serial`], with the high column half's dot products and
-/// updates on a second thread: each thread owns its half of `w`, and the two meet once per
-/// row to add the halves' dots.
-fn solve_on_two_threads(
-    x: &Rows<'_>,
-    y: &[f64],
-    opt: &SvmOptions,
-    halves: &Halves,
-) -> (Vec<f64>, f64, usize) {
-    let mut w = vec![0.0; x.cols()];
-    let mut dual = Dual::new(x, y, opt);
-    let mailbox = Mailbox {
-        partial: AtomicU64::new(0),
-        partial_seq: AtomicUsize::new(0),
-        delta: AtomicU64::new(0),
-        delta_seq: AtomicUsize::new(0),
-        epochs_open: AtomicUsize::new(0),
-        abort: AtomicBool::new(false),
-    };
-    let (w_lo, w_hi) = w.split_at_mut(halves.split);
-    let n = x.rows();
-    let mut epochs = 0;
-    std::thread::scope(|scope| {
-        let mb = &mailbox;
-        scope.spawn(move || {
-            let _guard = AbortOnUnwind(mb);
-            let mut order: Vec<usize> = (0..n).collect();
-            let mut rng = SplitMix64::new(opt.seed);
-            let mut done = 0;
-            for epoch in 0.. {
-                if !mb.wait(|| mb.epochs_open.load(Ordering::Acquire) > epoch) {
-                    return;
-                }
-                if mb.epochs_open.load(Ordering::Acquire) == STOP {
-                    return;
-                }
-                shuffle(&mut order, &mut rng);
-                for &i in &order {
-                    let hi = x.half(i, Half::High, halves);
-                    mb.partial.store(hi.dot(w_hi).to_bits(), Ordering::Relaxed);
-                    done += 1;
-                    mb.partial_seq.store(done, Ordering::Release);
-                    if !mb.wait(|| mb.delta_seq.load(Ordering::Acquire) == done) {
-                        return;
-                    }
-                    let delta = f64::from_bits(mb.delta.load(Ordering::Relaxed));
-                    if delta != 0.0 {
-                        hi.axpy(delta, w_hi);
-                    }
-                }
-            }
-        });
-        let _guard = AbortOnUnwind(mb);
-        let mut order: Vec<usize> = (0..n).collect();
-        let mut rng = SplitMix64::new(opt.seed);
-        let mut done = 0;
-        'epochs: while epochs < opt.max_iter {
-            mb.epochs_open.store(epochs + 1, Ordering::Release);
-            epochs += 1;
-            shuffle(&mut order, &mut rng);
-            dual.start_epoch();
-            for &i in &order {
-                let lo = x.half(i, Half::Low, halves);
-                let dot_lo = lo.dot(w_lo);
-                done += 1;
-                if !mb.wait(|| mb.partial_seq.load(Ordering::Acquire) == done) {
-                    break 'epochs;
-                }
-                let dot_hi = f64::from_bits(mb.partial.load(Ordering::Relaxed));
-                let delta = dual.step(i, dot_lo + dot_hi);
-                mb.delta.store(delta.to_bits(), Ordering::Relaxed);
-                mb.delta_seq.store(done, Ordering::Release);
-                if delta != 0.0 {
-                    lo.axpy(delta, w_lo);
-                }
-            }
-            if dual.converged(opt.tol) {
-                break;
-            }
-        }
-        mb.epochs_open.store(STOP, Ordering::Release);
-    });
-    (w, dual.b * opt.bias, epochs)
 }
 
 impl LinearSvm {
@@ -667,11 +705,33 @@ mod tests {
         };
         let halves = Halves::of(&x);
         let opt = SvmOptions::default();
-        let (w1, b1, e1) = solve_serial(&x, &y, &opt, &halves);
-        let (w2, b2, e2) = solve_on_two_threads(&x, &y, &opt, &halves);
-        assert!(e1 > 1);
-        assert_eq!((e1, b1.to_bits()), (e2, b2.to_bits()));
-        assert!(w1.iter().zip(&w2).all(|(a, b)| a.to_bits() == b.to_bits()));
+        let mut serial = Descent::new(&x, &y, &opt, &halves);
+        while !serial.finished() {
+            serial.serial_epoch();
+        }
+        // Two threads from the start, and two threads after two serial epochs.
+        let mut threaded = Descent::new(&x, &y, &opt, &halves);
+        threaded.epochs_on_two_threads();
+        let mut mixed = Descent::new(&x, &y, &opt, &halves);
+        mixed.serial_epoch();
+        mixed.serial_epoch();
+        mixed.epochs_on_two_threads();
+        assert!(serial.epochs > 2);
+        for other in [&mut threaded, &mut mixed] {
+            // A loaded machine may hand epochs back to one thread; finish them there.
+            while !other.finished() {
+                other.serial_epoch();
+            }
+            assert_eq!(serial.epochs, other.epochs);
+            assert_eq!(serial.dual.b.to_bits(), other.dual.b.to_bits());
+            assert!(
+                serial
+                    .w
+                    .iter()
+                    .zip(&other.w)
+                    .all(|(a, b)| a.to_bits() == b.to_bits())
+            );
+        }
     }
 
     #[test]

@@ -18,8 +18,8 @@ from manigraph._core import (
     window_features,
 )
 from manigraph.envs import failures
-from manigraph.envs.episodes import Episode, Recording, demonstrate
-from manigraph.envs.exploration import explore, explores_rotations
+from manigraph.envs.episodes import RATE_HZ, Episode, Recording, demonstrate
+from manigraph.envs.exploration import REST, explore, explores_rotations
 from manigraph.envs.haptics import region_activation
 from manigraph.envs.tasks import NOMINAL, TaskConfig
 from manigraph.goals import GoalDetector, GoalSamples, goal_samples
@@ -30,6 +30,8 @@ from manigraph.skills import PlannedSkill, SegmentTable, learn_skill_graph, segm
 #: Window and stride (frames) of the mode features; the oracle judges windows of the same size.
 MODE_WINDOW = 20
 MODE_STRIDE = 10
+#: Frames an exploration rests before it moves.
+EXPLORATION_REST = int(round(REST * RATE_HZ))
 
 
 def record_demonstrations(
@@ -125,7 +127,7 @@ class ExplorationSet:
     nominal: np.ndarray  # (N,) bool: the execution was not perturbed
     execution: np.ndarray  # (N,) which execution
     exploration: np.ndarray  # (N,) which exploration (one per skill of each execution)
-    state: list[str]  # ground-truth contact state at the exploration's start (evaluation only)
+    state: list[str]  # ground truth the exploration probed (exploration_state; evaluation only)
     # (N, 15) the exploration's mean region activation (contact templates, METHODS §7)
     regions: np.ndarray | None = None
 
@@ -190,6 +192,41 @@ def state_key(state: dict[str, bool]) -> str:
     return "+".join(on) if on else "free"
 
 
+#: Frames (30 ms) a ground-truth flag must hold during the movements to count as reached: a
+#: peg pushed across the groove's edge dips into it only briefly before the movement returns.
+EXPLORATION_HOLD = 3
+
+
+def exploration_state(states: list[dict[str, bool]], rest: int) -> str:
+    """The ground-truth state an exploration probed (evaluation only), from its frames' flags:
+    those that hold in most of the first ``rest`` frames (the hand at rest: the contact as the
+    skill left it, robust to a contact that flickers in one frame), then the first flag the
+    movements brought about (off at rest, on for ``EXPLORATION_HOLD`` frames in a row), if any.
+
+    The movements belong to what a mode is: a peg left just beside the groove slides into it
+    when the exploration pushes it across, one left further away stays on the surface; both
+    rest in plain surface contact, and mode discovery rightly tells them apart. Only the first
+    change names the state: what follows it (a peg that slid in far enough to count as
+    ``groove_entry`` too) is the same contact going further.
+    """
+    if not states:
+        raise ShapeError("an exploration without frames has no state")
+    at_rest = states[:rest] or states[:1]
+    start = {k: 2 * sum(s.get(k, False) for s in at_rest) > len(at_rest) for k in states[0]}
+    off = sorted(k for k, v in start.items() if not v)
+    runs = dict.fromkeys(off, 0)
+    reached = None
+    for s in states[rest:]:
+        for flag in off:
+            runs[flag] = runs[flag] + 1 if s.get(flag, False) else 0
+        done = [flag for flag in off if runs[flag] >= EXPLORATION_HOLD]
+        if done:
+            reached = done[0]
+            break
+    key = state_key(start)
+    return f"{key} then {reached}" if reached else key
+
+
 def explore_replays(
     config: TaskConfig,
     plan: list[PlannedSkill],
@@ -222,8 +259,8 @@ def explore_replays(
         perturbation = failures.nominal(config, rng) if is_nominal else case.draw(rng)
 
         def after(episode: Episode, index: int, ps: PlannedSkill, _ex=execution, _n=is_nominal):
-            state = state_key(episode.contact_state())
             first, last = explore(episode, rotations=rotations)
+            state = exploration_state(episode.contact_states(first, last), EXPLORATION_REST)
             f = window_features(episode.oracle_frames(first, last), MODE_WINDOW, MODE_STRIDE)
             rows["features"].append(f)
             rows["skill"] += [ps.skill] * len(f)
