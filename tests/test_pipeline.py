@@ -104,3 +104,39 @@ def test_exploration_state_names_the_contact_at_rest_and_what_the_movements_reac
     assert exploration_state([lost] + at_rest[1:] + [on_surface] * 30, rest) == "surface_contact"
     free = {"surface_contact": False, "groove_entry": False, "over_groove": False}
     assert exploration_state([free] * 40, rest) == "free"
+
+
+def test_the_recovery_learner_is_a_run_option(tiny_peg_run, tmp_path):
+    from dataclasses import replace
+
+    out = tiny_peg_run.out
+    with pytest.raises(RunFolderError, match="options"):
+        Run(out, "peg", replace(tiny_peg_run.options, algo="sac"), show=False)
+    with pytest.raises(ValueError, match="algo"):
+        Run(tmp_path / "bad", "peg", replace(tiny_peg_run.options, algo="dqn"), show=False)
+    # A folder written before the learner was an option trained PPO, and still resumes.
+    old = tmp_path / "old"
+    Run(old, "peg", tiny_peg_run.options, show=False)
+    manifest = json.loads((old / "run.json").read_text())
+    del manifest["options"]["algo"]
+    (old / "run.json").write_text(json.dumps(manifest))
+    Run(old, "peg", tiny_peg_run.options, show=False)
+
+
+def test_sac_trains_a_recovery_policy_against_the_oracle(tiny_peg_run, tmp_path):
+    import numpy as np
+
+    from manigraph.policies.training import load_policy, make_env, train
+
+    graph = tiny_peg_run.path("graph.json")
+    # Past SAC's 500 warm-up steps, so that gradient steps run too.
+    model = train(tiny_peg_run.config, graph, tmp_path / "rl", 700, algo="sac", show=False)
+    assert model.num_timesteps >= 700 and model._n_updates > 0
+    policy = load_policy(tmp_path / "rl" / "model.zip", "sac")
+    env = make_env(tiny_peg_run.config, graph)
+    try:
+        obs, _ = env.reset(seed=0)
+        action = policy(obs)
+        assert action.shape == env.action_space.shape and np.all(np.isfinite(action))
+    finally:
+        env.close()

@@ -124,6 +124,7 @@ def pipeline(args: argparse.Namespace) -> int:
     options = RunOptions.quick(args.seed) if args.quick else RunOptions(seed=args.seed)
     if args.timesteps is not None:
         options = dataclasses.replace(options, timesteps=args.timesteps)
+    options = dataclasses.replace(options, algo=args.algo)
     out = args.out or f"runs/{args.task}{'-quick' if args.quick else ''}"
     t0 = time.perf_counter()
     stage = "report" if args.command == "run" else args.command
@@ -165,6 +166,9 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--quick", action="store_true", help="small sizes: ~8 min on 2 cores")
         p.add_argument("--seed", type=int, default=0)
         p.add_argument("--timesteps", type=int, default=None, help="RL training steps")
+        p.add_argument(
+            "--algo", choices=("ppo", "sac"), default="ppo", help="recovery learner (default: ppo)"
+        )
         p.set_defaults(func=pipeline)
     p = sub.add_parser("segment", help="segment one demonstration file and compare modalities")
     p.add_argument("--out", default="runs/segment", help="run folder (default: runs/segment)")

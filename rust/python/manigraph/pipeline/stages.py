@@ -8,7 +8,7 @@ refused with what to do.
 Stages (each also a subcommand): ``demonstrations`` -> ``segmentation`` -> ``skill_graph`` ->
 ``goals`` (ST-HMP and HMP goal detectors per primitive, 5-fold cross-validation) -> ``explorations``
 (replays with exploration and failures) -> ``graph`` (modes and the manipulation graph) ->
-``baselines`` (open loop, retry, random recovery) -> ``train`` (PPO
+``baselines`` (open loop, retry, random recovery) -> ``train`` (PPO or SAC
 recovery policy) -> ``evaluate`` (the learned policy, oracle agreement, mode detection) ->
 ``report`` (figures, ``report.md``, ``report.json``).
 """
@@ -60,13 +60,20 @@ class RunOptions:
     evaluations: int = 20  # executions per condition per policy
     timesteps: int = 30000
     seed: int = 0
+    algo: str = "ppo"  # the recovery learner: "ppo" or "sac" (configs/rl/ALGO.toml)
 
     @classmethod
     def quick(cls, seed: int = 0) -> RunOptions:
         return cls(6, 6, 4, 10, 20000, seed)
 
     def validate(self) -> None:
+        from manigraph.policies.training import ALGOS
+
+        if self.algo not in ALGOS:
+            raise ConfigError(f"algo = {self.algo!r}: must be one of {list(ALGOS)}")
         for k, v in asdict(self).items():
+            if k == "algo":
+                continue
             lo = 0 if k == "seed" else (3 if k == "demonstrations" else 1)
             if not isinstance(v, int) or v < lo:
                 raise ConfigError(f"{k} = {v!r}: must be an integer >= {lo}")
@@ -116,6 +123,9 @@ class Run:
                 raise RunFolderError(
                     f"{p}: unreadable ({e}); remove the folder or pick another --out"
                 ) from None
+            # Folders written before the learner was an option trained PPO.
+            if isinstance(old.get("options"), dict):
+                old["options"].setdefault("algo", "ppo")
             for key in ("manigraph_version", "task", "options"):
                 if old.get(key) != manifest[key]:
                     raise RunFolderError(
@@ -340,7 +350,8 @@ class Run:
         model = self.path("rl") / "model.zip"
         done = self.path("rl") / "done.json"
         if not done.exists():
-            _say(f"training a PPO recovery policy for {self.options.timesteps} steps")
+            algo = self.options.algo
+            _say(f"training a {algo.upper()} recovery policy for {self.options.timesteps} steps")
             self.graph()
             t0 = time.perf_counter()
             train(
@@ -348,6 +359,7 @@ class Run:
                 self.path("graph.json"),
                 self.path("rl"),
                 self.options.timesteps,
+                algo=algo,
                 seed=self.options.seed,
                 show=self.show,
             )
@@ -363,7 +375,7 @@ class Run:
         p = self.path("evaluation.json")
         if p.exists():
             return json.loads(p.read_text())
-        policy = load_policy(self.train())
+        policy = load_policy(self.train(), self.options.algo)
         ev = self._evaluate("rl", policy)
         base = self.baselines()
         rl = {**ev.to_mapping(), "oracle_verdicts": ev.oracle_verdicts}
@@ -392,6 +404,7 @@ class Run:
             n: {k: v for k, v in b.items() if k != "oracle_verdicts"} for n, b in base.items()
         }
         policies["rl"] = {k: v for k, v in ev["rl"].items() if k != "oracle_verdicts"}
+        policies["rl"]["algo"] = self.options.algo
         joint = seg["by_modality_set"][0]
         report = {
             "manigraph_version": __version__,
@@ -513,7 +526,8 @@ def render_markdown(r: dict) -> str:
             return f"{x['success_rate']:.0%} [{lo:.0%}, {hi:.0%}] (n={x['trials']})"
 
         rec = f(p["recovery"]) if "recovery" in p else "-"
-        lines.append(f"| {n} | {f(p['nominal'])} | {f(p['perturbed'])} | {rec} |")
+        name = f"{n} ({p['algo'].upper()})" if "algo" in p else n
+        lines.append(f"| {name} | {f(p['nominal'])} | {f(p['perturbed'])} | {rec} |")
     lines += ["", "![rates](rates.png)", ""]
     return "\n".join(lines)
 
