@@ -152,11 +152,14 @@ pub fn spectral_clustering(
             *v = p.iter().zip(q).map(|(a, b)| (a - b) * (a - b)).sum();
         }
     }
-    let distances: Vec<f64> = (0..n)
-        .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
-        .map(|(i, j)| d2[i * n + j].sqrt())
-        .collect();
-    if distances.iter().all(|&v| v == 0.0) {
+    // Pairwise distances, built only where the kernel width needs them.
+    let distances = || -> Vec<f64> {
+        (0..n)
+            .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+            .map(|(i, j)| d2[i * n + j].sqrt())
+            .collect()
+    };
+    if d2.iter().all(|&v| v == 0.0) {
         // One point, or all identical: a single cluster is the only honest answer.
         return match options.n_clusters {
             Some(k) if k > 1 => Err(Error::invalid(
@@ -178,29 +181,31 @@ pub fn spectral_clustering(
         let local = if m > 0.0 {
             m
         } else {
-            median(distances.iter().copied().filter(|v| *v > 0.0).collect())
+            median(distances().into_iter().filter(|v| *v > 0.0).collect())
         };
         match options.sigma_floor {
-            Some(f) => local.max(f * median(distances.clone())),
+            Some(f) => local.max(f * median(distances())),
             None => local,
         }
     });
     let scale = -0.5 / (sigma * sigma);
     clear_upper_vector_state();
     // Zero diagonal. Below e^-700 the value is set to 0: exp would give a subnormal there,
-    // many times slower, for an affinity nothing can tell from zero.
-    let affinity: Vec<f64> = d2
-        .iter()
+    // many times slower, for an affinity nothing can tell from zero. Row by row, with the
+    // diagonal cleared after: the inner loop stays free of index arithmetic and vectorises.
+    let mut affinity = vec![0.0; n * n];
+    for (i, (row, d_row)) in affinity
+        .chunks_exact_mut(n)
+        .zip(d2.chunks_exact(n))
         .enumerate()
-        .map(|(idx, v)| {
-            let e = v * scale;
-            if idx / n == idx % n || e < -700.0 {
-                0.0
-            } else {
-                exp_nonpositive(e)
-            }
-        })
-        .collect();
+    {
+        for (a, &v) in row.iter_mut().zip(d_row) {
+            let e = (v * scale).max(-745.0);
+            let x = exp_nonpositive(e);
+            *a = if e < -700.0 { 0.0 } else { x };
+        }
+        row[i] = 0.0;
+    }
     let degree: Vec<f64> = affinity.chunks(n).map(|r| r.iter().sum()).collect();
     if let Some(i) = degree.iter().position(|&g| g <= f64::MIN_POSITIVE) {
         return Err(Error::invalid(
@@ -217,8 +222,9 @@ pub fn spectral_clustering(
     // M = D^-1/2 K D^-1/2 has eigenvalues 1 - lambda(L): the smallest of L are the largest
     // of M, shifted to M + I so that all are positive.
     let wanted = (options.n_clusters.unwrap_or(options.max_clusters) + 1).min(n);
+    // Column-major, read from the symmetric affinity along its rows (contiguous).
     let shifted = Mat::<f64>::from_fn(n, n, |i, j| {
-        affinity[i * n + j] * inv_sqrt_deg[i] * inv_sqrt_deg[j] + if i == j { 1.0 } else { 0.0 }
+        affinity[j * n + i] * inv_sqrt_deg[i] * inv_sqrt_deg[j] + if i == j { 1.0 } else { 0.0 }
     });
     let mut spec = spectrum(&shifted, wanted)?;
     clear_upper_vector_state();
