@@ -13,6 +13,7 @@ screw head, twisting without insertion, the object slipping out of the grasp.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any
@@ -318,7 +319,7 @@ class PegTask(Task):
         self.board_xy = sim.data.body("board").xpos[:2].copy()
         corner = scenes.corner_point(self.config.groove)
         self.corner = None if corner is None else corner + self.board_xy
-        self.path = scenes.groove_path(self.config.groove) + self.board_xy
+        self.path = Polyline(scenes.groove_path(self.config.groove) + self.board_xy)
 
     def demonstration(self, sim, scene, rng):
         # The teacher follows the groove they see (the board where the robot was shown it).
@@ -378,8 +379,7 @@ class PegTask(Task):
             # shallower than groove_entry's half depth. Not an event of the task.
             "over_groove": bool(
                 tip[2] < scenes.BOARD_TOP
-                and distance_to_path(tip[:2], self.path)
-                < scenes.GROOVE_WIDTH / 2 - scenes.PEG_RADIUS + 0.0005
+                and self.path.distance(tip) < scenes.GROOVE_WIDTH / 2 - scenes.PEG_RADIUS + 0.0005
             ),
         }
         if self.corner is not None:
@@ -394,12 +394,25 @@ class PegTask(Task):
         return bool(sim.data.site_xpos[self.tip][2] < bottom + 0.001)
 
 
-def distance_to_path(point: np.ndarray, path: np.ndarray) -> float:
-    """Distance from a point to a polyline (N, 2)."""
-    a, b = path[:-1], path[1:]
-    ab = b - a
-    t = np.clip(np.einsum("ij,ij->i", point - a, ab) / np.einsum("ij,ij->i", ab, ab), 0.0, 1.0)
-    return float(np.min(np.linalg.norm(a + t[:, None] * ab - point, axis=1)))
+class Polyline:
+    """A 2-D polyline (N, 2) and the distance of points to it. Plain floats: it runs for every
+    recorded frame, where numpy's per-call overhead would cost ten times more."""
+
+    def __init__(self, points: np.ndarray) -> None:
+        self.segments = [
+            (float(a[0]), float(a[1]), float(b[0] - a[0]), float(b[1] - a[1]))
+            for a, b in zip(points[:-1], points[1:], strict=True)
+        ]
+
+    def distance(self, point) -> float:
+        px, py = float(point[0]), float(point[1])
+        best = math.inf
+        for ax, ay, dx, dy in self.segments:
+            t = ((px - ax) * dx + (py - ay) * dy) / (dx * dx + dy * dy)
+            t = min(max(t, 0.0), 1.0)
+            ex, ey = ax + t * dx - px, ay + t * dy - py
+            best = min(best, ex * ex + ey * ey)
+        return math.sqrt(best)
 
 
 def make_task(config: TaskConfig) -> Task:

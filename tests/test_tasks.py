@@ -138,11 +138,12 @@ def test_perturbations_unknown_to_the_replay_produce_the_papers_failures(
 
 
 def test_over_groove_says_whether_the_peg_is_inside_the_grooves_width():
-    from manigraph.envs.tasks import distance_to_path
+    from manigraph.envs.tasks import Polyline
 
-    path = np.array([[-0.06, 0.0], [0.0, 0.0]])
-    assert distance_to_path(np.array([-0.03, 0.002]), path) == pytest.approx(0.002)
-    assert distance_to_path(np.array([0.003, 0.004]), path) == pytest.approx(0.005)
+    path = Polyline(np.array([[-0.06, 0.0], [0.0, 0.0], [0.0, 0.03]]))
+    assert path.distance((-0.03, 0.002)) == pytest.approx(0.002)
+    assert path.distance((0.003, -0.004)) == pytest.approx(0.005)
+    assert path.distance((0.001, 0.02)) == pytest.approx(0.001)
     cfg = config_for("peg-straight")
     ep = Episode(cfg, seed=0)
     try:
