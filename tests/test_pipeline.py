@@ -104,6 +104,8 @@ def test_exploration_state_names_the_contact_at_rest_and_what_the_movements_reac
     assert exploration_state([lost] + at_rest[1:] + [on_surface] * 30, rest) == "surface_contact"
     free = {"surface_contact": False, "groove_entry": False, "over_groove": False}
     assert exploration_state([free] * 40, rest) == "free"
+    with pytest.raises(ValueError, match="without frames"):
+        exploration_state([], rest)
 
 
 def test_the_recovery_learner_is_a_run_option(tiny_peg_run, tmp_path):

@@ -372,12 +372,9 @@ fn shuffle(order: &mut [usize], rng: &mut SplitMix64) {
 fn solve(x: &Rows<'_>, y: &[f64], opt: &SvmOptions) -> (Vec<f64>, f64, usize) {
     let halves = Halves::of(x);
     let mut descent = Descent::new(x, y, opt, &halves);
-    let entries = match *x {
-        Rows::Dense { data, .. } => data.len(),
-        Rows::Csr { data, .. } => data.len(),
-    };
+    let (Rows::Dense { data, .. } | Rows::Csr { data, .. }) = *x;
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    if cores >= 2 && entries / x.rows() >= PARALLEL_MIN_ROW_ENTRIES {
+    if cores >= 2 && data.len() / x.rows() >= PARALLEL_MIN_ROW_ENTRIES {
         descent.epochs_on_two_threads();
     }
     while !descent.finished() {
@@ -386,9 +383,10 @@ fn solve(x: &Rows<'_>, y: &[f64], opt: &SvmOptions) -> (Vec<f64>, f64, usize) {
     (descent.w, descent.dual.b * opt.bias, descent.epochs)
 }
 
-/// When the threads spend more than this share of an epoch waiting for each other (another
-/// process holds the second core), the remaining epochs run on one thread: the arithmetic is
-/// the same either way, so the switch does not change the result.
+/// When the threads spend more than this share of two epochs in a row (after the first, which
+/// also pages `w` in) waiting for each other (another process holds the second core), the
+/// remaining epochs run on one thread: the arithmetic is the same either way, so the switch
+/// does not change the result.
 const MAX_WAITING_SHARE: f64 = 0.25;
 
 /// The state of a fit between epochs, so that epochs on two threads and on one can follow
@@ -444,7 +442,7 @@ impl<'a> Descent<'a> {
     /// Epochs as [`Descent::serial_epoch`] runs them, with the high column half's dot products
     /// and updates on a second thread: each thread owns its half of `w`, and the two meet once
     /// per row to add the halves' dots. Returns when finished or when waiting costs more than
-    /// [`MAX_WAITING_SHARE`] of an epoch.
+    /// [`MAX_WAITING_SHARE`] of two epochs in a row.
     fn epochs_on_two_threads(&mut self) {
         let (x, halves, opt) = (self.x, self.halves, self.opt);
         let mailbox = Mailbox {
@@ -518,8 +516,6 @@ impl<'a> Descent<'a> {
                     }
                 }
                 *converged = dual.converged(opt.tol);
-                // The first epoch also pages `w` in; after it, two slow epochs in a row mean
-                // the other core is taken.
                 let slow =
                     waiting.as_secs_f64() > MAX_WAITING_SHARE * started.elapsed().as_secs_f64();
                 slow_epochs = if slow && epoch > 0 {

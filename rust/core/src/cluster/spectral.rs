@@ -178,14 +178,16 @@ pub fn spectral_clustering(
     }
     let sigma = options.sigma.unwrap_or_else(|| {
         let m = median(knn_distances(&d2, n, neighbour_for_scale(n).min(n - 1)));
+        let all = (m <= 0.0 || options.sigma_floor.is_some()).then(distances);
         let local = if m > 0.0 {
             m
         } else {
-            median(distances().into_iter().filter(|v| *v > 0.0).collect())
+            let all = all.as_deref().expect("built when m is 0");
+            median(all.iter().copied().filter(|v| *v > 0.0).collect())
         };
-        match options.sigma_floor {
-            Some(f) => local.max(f * median(distances())),
-            None => local,
+        match (options.sigma_floor, all) {
+            (Some(f), Some(all)) => local.max(f * median(all)),
+            _ => local,
         }
     });
     let scale = -0.5 / (sigma * sigma);
