@@ -2,7 +2,7 @@
 //! name the argument.
 
 use manigraph_core::Error;
-use numpy::{PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 
 use crate::errors::{ShapeError, to_py};
@@ -37,11 +37,17 @@ pub fn matrix(
     let ro = arr.readonly();
     let shape = ro.shape();
     let (rows, cols) = (shape[0], shape[1]);
-    let data = match ro.as_slice() {
-        Ok(s) => s.to_vec(),
-        Err(_) => ro.as_array().iter().copied().collect(),
-    };
-    Ok((data, rows, cols))
+    Ok((row_major(&ro), rows, cols))
+}
+
+/// The array's values in row-major (C) order. `as_slice` alone would not do: it also lends a
+/// Fortran-ordered buffer, whose memory runs column by column, so a transposed or
+/// column-indexed array would be read scrambled. Only a C-contiguous buffer is copied whole.
+fn row_major<D: numpy::ndarray::Dimension>(ro: &PyReadonlyArray<'_, f64, D>) -> Vec<f64> {
+    match ro.as_slice() {
+        Ok(s) if ro.is_c_contiguous() => s.to_vec(),
+        _ => ro.as_array().iter().copied().collect(),
+    }
 }
 
 fn as_float_array<'py>(
@@ -73,9 +79,5 @@ pub fn tensor3(
     let ro = arr.readonly();
     let s = ro.shape();
     let shape = [s[0], s[1], s[2]];
-    let data = match ro.as_slice() {
-        Ok(v) => v.to_vec(),
-        Err(_) => ro.as_array().iter().copied().collect(),
-    };
-    Ok((data, shape))
+    Ok((row_major(&ro), shape))
 }
