@@ -286,6 +286,13 @@ def train(
             **cfg,
         )
         remaining = total_timesteps
+    if tb is None:
+        # Without tensorboard SB3 would configure a logger in a fresh SB3-<date> folder under
+        # the system's temporary directory at every learn() and leave it there; progress.json
+        # is this run's log.
+        from stable_baselines3.common.logger import Logger
+
+        model.set_logger(Logger(folder=None, output_formats=[]))
     if remaining > 0:
         checkpoints = CheckpointCallback(
             max(1000 // n_envs, 1), str(out / "checkpoints"), name_prefix=algo

@@ -1,6 +1,7 @@
 """``manigraph run``: the whole pipeline on a tiny budget, its report, resuming and bad input."""
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -126,14 +127,19 @@ def test_the_recovery_learner_is_a_run_option(tiny_peg_run, tmp_path):
 
 
 def test_sac_trains_a_recovery_policy_against_the_oracle(tiny_peg_run, tmp_path):
+    import tempfile
+
     import numpy as np
 
     from manigraph.policies.training import load_policy, make_env, train
 
     graph = tiny_peg_run.path("graph.json")
+    before = set(Path(tempfile.gettempdir()).glob("SB3-*"))
     # Past SAC's 500 warm-up steps, so that gradient steps run too.
     model = train(tiny_peg_run.config, graph, tmp_path / "rl", 700, algo="sac", show=False)
     assert model.num_timesteps >= 700 and model._n_updates > 0
+    # Training leaves nothing behind outside its run folder (SB3's default logger would).
+    assert set(Path(tempfile.gettempdir()).glob("SB3-*")) == before
     policy = load_policy(tmp_path / "rl" / "model.zip", "sac")
     env = make_env(tiny_peg_run.config, graph)
     try:
