@@ -90,6 +90,7 @@ class Controller:
         n_move = max(1, int(round(motion.duration * 100)))
         frames = []
         overtravel = np.asarray(motion.force, dtype=float) / BASE_KP_LINEAR
+        grip = np.asarray(motion.grip, dtype=float)
         for k in range(motion.frames):
             s = min_jerk((k + 1) / n_move)
             pose = start + s * (motion.target - start)
@@ -97,8 +98,8 @@ class Controller:
                 pose = pose + np.sin(np.pi * min(1.0, (k + 1) / n_move)) * motion.via
             cmd = pose.copy()
             cmd[:3] += overtravel * s
-            self.sim.command(self.joints_for(cmd), motion.grip)
-            self.command, self.fingers = cmd, np.asarray(motion.grip, dtype=float)
+            self.sim.command(self.joints_for(cmd), grip)
+            self.command, self.fingers = cmd, grip
             frame = self.sim.step()
             frames.append(frame)
             if on_frame is not None:

@@ -105,6 +105,7 @@ class HapticModel:
         k = np.arange(SUBSTEPS)
         self.hp_matrix = np.tril(a ** (k[:, None] - k[None, :] + 1.0))
         self.hp_decay = a ** (k + 1.0)
+        self.ft_sd = np.array([self.noise.force] * 3 + [self.noise.torque] * 3)
         self.v1 = [ELECTRODES.index(e) for e in V1_SOURCES]
         self.v2 = [ELECTRODES.index(e) for e in V2_SOURCES]
         self.reset()
@@ -119,12 +120,17 @@ class HapticModel:
 
     def wrist(self, force: np.ndarray, torque: np.ndarray) -> np.ndarray:
         """(22, 3) force and torque histories -> tared, noisy frame mean (6,)."""
-        ft = np.concatenate([force.mean(axis=0), torque.mean(axis=0)]) - self.tare
-        sd = np.array([self.noise.force] * 3 + [self.noise.torque] * 3)
-        return ft + sd * self.rng.standard_normal(6)
+        ft = np.concatenate([force.mean(axis=0), torque.mean(axis=0)])
+        return self.wrist_of_mean(ft, self.rng.standard_normal(6))
 
-    def electrodes(self, touch: np.ndarray, pad: np.ndarray) -> np.ndarray:
-        """(3, 19) region forces (frame means) and (3, 3) pad deflection -> (3, 19) counts."""
+    def wrist_of_mean(self, ft_mean: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """The frame's mean force and torque (6,) -> tared, with the noise of the standard
+        normals ``z`` (6,)."""
+        return ft_mean - self.tare + self.ft_sd * z
+
+    def electrodes(self, touch: np.ndarray, pad: np.ndarray, z=None) -> np.ndarray:
+        """(3, 19) region forces (frame means) and (3, 3) pad deflection -> (3, 19) counts;
+        ``z`` (3, 19): the noise's standard normals (drawn when not given)."""
         pressure = touch @ self.spread.T  # (3, 19)
         sat = ELECTRODE_SATURATION * (
             1.0 - np.exp(-ELECTRODE_GAIN * pressure / ELECTRODE_SATURATION)
@@ -133,23 +139,33 @@ class HapticModel:
         shear = pad @ self.shear_dirs.T  # (3, 19): deflection along each electrode's direction
         stretch = SHEAR_GAIN * shear * np.tanh(load)
         counts = self.baselines + sat + stretch
-        return counts + self.noise.electrodes * self.rng.standard_normal(counts.shape)
+        if z is None:
+            z = self.rng.standard_normal(counts.shape)
+        return counts + self.noise.electrodes * z
 
-    def vibration(self, accel: np.ndarray) -> np.ndarray:
-        """(22, 3, 3) accelerations in the pad frames -> (3, 22) high-passed PAC samples."""
+    def vibration(self, accel: np.ndarray, z=None) -> np.ndarray:
+        """(22, 3, 3) accelerations in the pad frames -> (3, 22) high-passed PAC samples;
+        ``z`` (3, 22): the noise's standard normals (drawn when not given)."""
         x = accel @ self.pac  # (22, 3)
         prev_in = x[0] if self.hp_prev_in is None else self.hp_prev_in
-        dx = np.diff(x, axis=0, prepend=prev_in[None, :])
+        dx = np.empty_like(x)
+        dx[0] = x[0] - prev_in
+        np.subtract(x[1:], x[:-1], out=dx[1:])
         out = self.hp_matrix @ dx + self.hp_decay[:, None] * self.hp_prev_out[None, :]
         self.hp_prev_in, self.hp_prev_out = x[-1], out[-1]
         out = out.T
-        return out + self.noise.vibration * self.rng.standard_normal(out.shape)
+        if z is None:
+            z = self.rng.standard_normal(out.shape)
+        return out + self.noise.vibration * z
 
     def with_virtual(self, electrodes: np.ndarray) -> np.ndarray:
         """(3, 19) -> (3, 21): E1..E19, V1, V2."""
-        v1 = electrodes[:, self.v1].mean(axis=1, keepdims=True)
-        v2 = electrodes[:, self.v2].mean(axis=1, keepdims=True)
-        return np.concatenate([electrodes, v1, v2], axis=1)
+        out = np.empty((electrodes.shape[0], electrodes.shape[1] + 2))
+        out[:, :-2] = electrodes
+        # add.reduce / n is what mean computes, without its per-call bookkeeping
+        out[:, -2] = np.add.reduce(electrodes[:, self.v1], axis=1) / len(self.v1)
+        out[:, -1] = np.add.reduce(electrodes[:, self.v2], axis=1) / len(self.v2)
+        return out
 
 
 def electrode_array(electrodes: np.ndarray) -> np.ndarray:

@@ -39,6 +39,11 @@ def quat_to_euler(q: np.ndarray) -> np.ndarray:
     return np.array([roll, pitch, yaw])
 
 
+#: Standard normals a frame's sensor noise draws: wrist 6, electrodes 3 x 19, vibration 3 x 22,
+#: tcp position 3 and angles 3.
+_NOISE_DRAWS = 6 + len(FINGERS) * len(ELECTRODES) + len(FINGERS) * SUBSTEPS + 6
+
+
 class Simulation:
     """A compiled scene plus its sensor read-out."""
 
@@ -65,6 +70,7 @@ class Simulation:
         self._build_history_index()
         self.frame_index = 0
         self._pairs_frame, self._pairs = -1, []
+        self._body_ids: dict[str, int] = {}
 
     # -- sensor history -------------------------------------------------------------------------
     def _values_block(self, name: str) -> tuple[int, int]:
@@ -76,16 +82,17 @@ class Simulation:
 
     def _build_history_index(self) -> None:
         """Flat gather indices into ``data.history``, sample-major in ring order (resolved per
-        frame from the ring cursor, which is the same for every sensor)."""
+        frame from the ring cursor, which is the same for every sensor): one (22, 81) block,
+        the columns averaged over the frame first (force 3, torque 3, pad 9, touch 57), then
+        the accelerometers (9), read per sample."""
         groups: dict[str, list[str]] = {
             "force": ["wrist_force"],
             "torque": ["wrist_torque"],
-            "accel": [f"{f}_accel" for f in FINGERS],
             "pad": [f"{f}_pad_{j}" for f in FINGERS for j in ("n", "s1", "s2")],
             "touch": [f"{f}_{e}" for f in FINGERS for e in ELECTRODES],
+            "accel": [f"{f}_accel" for f in FINGERS],
         }
-        self._groups = {}
-        first = None
+        blocks, self._cols, first, start = [], {}, None, 0
         for key, names in groups.items():
             cols = []
             for name in names:
@@ -95,18 +102,27 @@ class Simulation:
                 values = adr + 2 + SUBSTEPS
                 # index [k, j] = value j of the k-th physical slot
                 cols.append(values + np.arange(SUBSTEPS)[:, None] * dim + np.arange(dim)[None, :])
-            self._groups[key] = np.concatenate(cols, axis=1)  # (22, total dim) physical slots
+            block = np.concatenate(cols, axis=1)
+            self._cols[key] = slice(start, start + block.shape[1])
+            start += block.shape[1]
+            blocks.append(block)
+        self._slots = np.concatenate(blocks, axis=1)  # (22, 81) physical slots
+        self._n_mean = self._cols["touch"].stop  # the averaged columns come first
         self._cursor_adr = first + 1
         self._order_cursor = None
 
     def _gather(self) -> dict[str, np.ndarray]:
+        """The frame's sensor samples by group, (22, dim) each, oldest sample first."""
+        h = self._gather_block()
+        return {k: h[:, c] for k, c in self._cols.items()}
+
+    def _gather_block(self) -> np.ndarray:
         cursor = int(self.data.history[self._cursor_adr])
         if cursor != self._order_cursor:
-            self._order = (cursor + 1 + np.arange(SUBSTEPS)) % SUBSTEPS
-            self._ordered = {k: v[self._order] for k, v in self._groups.items()}
+            order = (cursor + 1 + np.arange(SUBSTEPS)) % SUBSTEPS
+            self._ordered = self._slots[order]
             self._order_cursor = cursor
-        h = self.data.history
-        return {k: h[v] for k, v in self._ordered.items()}
+        return self.data.history[self._ordered]
 
     # -- control --------------------------------------------------------------------------------
     def command(self, pose_target: np.ndarray, grip: np.ndarray) -> None:
@@ -124,23 +140,25 @@ class Simulation:
         return self.read()
 
     def read(self) -> Frame:
-        g = self._gather()
-        hm = self.haptics
-        ft = hm.wrist(g["force"], g["torque"])
-        touch = g["touch"].mean(axis=0).reshape(len(FINGERS), len(ELECTRODES))
-        pad = g["pad"].mean(axis=0).reshape(len(FINGERS), 3)[:, 1:]  # shear deflections
-        electrodes = hm.with_virtual(hm.electrodes(touch, pad))
-        vibration = hm.vibration(g["accel"].reshape(SUBSTEPS, len(FINGERS), 3))
+        block = self._gather_block()
+        # Column means over the sub-steps (the same sums, row by row, as ndarray.mean).
+        mean = np.add.reduce(block[:, : self._n_mean], axis=0) / SUBSTEPS
+        c, hm, n, fingers = self._cols, self.haptics, self.noise, len(FINGERS)
+        # All of the frame's noise in one draw, in the order the sensors were once drawn one
+        # by one (wrist 6, electrodes 57, vibration 66, position 3, angle 3): the same values.
+        z = self.rng.standard_normal(_NOISE_DRAWS)
+        ft = hm.wrist_of_mean(mean[: c["torque"].stop], z[:6])
+        touch = mean[c["touch"]].reshape(fingers, len(ELECTRODES))
+        pad = mean[c["pad"]].reshape(fingers, 3)[:, 1:]  # shear deflections
+        e = 6 + fingers * len(ELECTRODES)
+        electrodes = hm.with_virtual(hm.electrodes(touch, pad, z[6:e].reshape(touch.shape)))
+        accel = block[:, c["accel"]].reshape(SUBSTEPS, fingers, 3)
+        v = e + fingers * SUBSTEPS
+        vibration = hm.vibration(accel, z[e:v].reshape(fingers, SUBSTEPS))
         sd = self.data.sensordata
-        pos = sd[self._tcp_pos : self._tcp_pos + 3]
-        euler = quat_to_euler(sd[self._tcp_quat : self._tcp_quat + 4])
-        n = self.noise
-        pose = np.concatenate(
-            [
-                pos + n.position * self.rng.standard_normal(3),
-                euler + n.angle * self.rng.standard_normal(3),
-            ]
-        )
+        pose = np.empty(6)
+        pose[:3] = sd[self._tcp_pos : self._tcp_pos + 3] + n.position * z[v : v + 3]
+        pose[3:] = quat_to_euler(sd[self._tcp_quat : self._tcp_quat + 4]) + n.angle * z[v + 3 :]
         return Frame(pose, ft, electrodes, vibration, self.data.qpos[self.finger_qadr].copy())
 
     def settle(self, frames: int) -> Frame:
@@ -154,8 +172,14 @@ class Simulation:
 
     # -- ground truth (evaluation only) ---------------------------------------------------------
     def body_pose(self, name: str) -> np.ndarray:
-        b = self.data.body(name)
-        return np.concatenate([b.xpos, quat_to_euler(b.xquat)])
+        # Body ids cached: a named lookup costs more than the pose itself, every frame.
+        i = self._body_ids.get(name)
+        if i is None:
+            i = self._body_ids[name] = self.model.body(name).id
+        out = np.empty(6)
+        out[:3] = self.data.xpos[i]
+        out[3:] = quat_to_euler(self.data.xquat[i])
+        return out
 
     def in_contact(self, geoms_a: set[int], geoms_b: set[int]) -> bool:
         # A handful of contacts per frame: plain Python beats numpy's set operations here.
