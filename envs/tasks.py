@@ -241,6 +241,7 @@ class UnscrewTask(Task):
         self.head = {sim.model.geom(g).id for g in ("head_a", "head_b", "head_floor")}
         self.turn = sim.model.joint("screw_turn").qposadr[0]
         self.tip = sim.model.site("driver_tip").id
+        self.screw = sim.model.body("screw").id
         self.loose = False
 
     def demonstration(self, sim, scene, rng):
@@ -278,10 +279,17 @@ class UnscrewTask(Task):
         tip_xy = sim.data.site_xpos[self.tip][:2] - sim.data.body("screw").xpos[:2]
         over_slot = np.linalg.norm(tip_xy) < 0.001
         turned = abs(sim.data.qpos[self.turn]) > 0.02
+        # The blade's centre beyond the head's square while it touches the head: it rests on
+        # the head's end or edge (the screw was not where the replay expected it), not across
+        # its top. Touch alone reads the same; not an event of the task.
+        screw = sim.data.xmat[self.screw].reshape(3, 3)
+        in_head = screw.T[:2, :2] @ tip_xy
+        head_edge = touching and float(np.abs(in_head).max()) > scenes.HEAD_HALF
         return {
             "tip_contact": touching,
             "insertion": over_slot and tip_z < zh - 0.0006,
             "loosen": turned,
+            "head_edge": head_edge,
         }
 
     def success(self, sim, history):

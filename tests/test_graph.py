@@ -176,6 +176,34 @@ def test_modes_success_and_failure(manipulation):
     assert failure and not success and verdict.mode == fail
 
 
+def test_modes_can_be_discovered_from_other_features_than_the_detectors_read(manipulation):
+    """Two states alike in the detector's features but apart in the discovery features (an
+    exploration's rest beside its movements) are two modes; the detector then tells them
+    apart by what it reads."""
+    graph, feats, skills, nominal, centres, inv = manipulation
+    s2 = inv[2]
+    # Blur skill 2's failure into its success in the discovery features only: one mode.
+    blurred = feats.copy()
+    slipped = (skills == s2) & ~nominal
+    blurred[slipped] = centres["lifted"] + (feats[slipped] - centres["slipped"])
+    one = mg.ManipulationGraph.build(
+        graph.skill_graph, feats, skills, nominal, discovery_features=blurred
+    )
+    assert one.num_modes == 3 and one.failure_modes(s2) == []
+    # Discovery features that keep them apart, wider than the detector's: the failure is back.
+    wide = np.hstack([feats, 2.0 * feats[:, :3]])
+    two = mg.ManipulationGraph.build(
+        graph.skill_graph, feats, skills, nominal, discovery_features=wide
+    )
+    assert two.num_modes == 4 and len(two.failure_modes(s2)) == 1
+    _, failure, verdict = two.judge(s2, centres["slipped"])
+    assert failure and verdict.mode == two.failure_modes(s2)[0]
+    with pytest.raises(mg.ShapeError, match="discovery_features"):
+        mg.ManipulationGraph.build(
+            graph.skill_graph, feats, skills, nominal, discovery_features=wide[:-1]
+        )
+
+
 def test_novel_states_are_flagged_not_forced(manipulation):
     graph, *_ = manipulation
     verdict = graph.classify(np.full(8, -6.0))

@@ -84,6 +84,36 @@ def test_training_configs_are_validated(tmp_path):
         load_algo_config("dqn", "manigraph/PegInHoleRecovery-v0")
 
 
+def test_modes_are_discovered_from_an_explorations_rest_beside_its_movements():
+    import numpy as np
+
+    from manigraph.pipeline.learn import (
+        EXPLORATION_REST,
+        MODE_STRIDE,
+        MODE_WINDOW,
+        ExplorationSet,
+        ShapeError,
+    )
+
+    # Windows end at MODE_WINDOW + k MODE_STRIDE: those ending within the rest are its view.
+    n_rest = (EXPLORATION_REST - MODE_WINDOW) // MODE_STRIDE + 1
+    n = n_rest + 4
+    rows = np.ones((2 * n, 11))
+    rows[n_rest:n] = 5.0  # exploration 0 answers the movements with 5
+    rows[n:] = 2.0  # exploration 1: 2 throughout
+    ex = ExplorationSet(
+        rows, np.zeros(2 * n, int), np.ones(2 * n, bool), np.zeros(2 * n, int),
+        np.repeat([0, 1], n), ["a"] * (2 * n),
+    )  # fmt: skip
+    views = ex.discovery_features()
+    np.testing.assert_array_equal(views[0], np.r_[np.ones(11), np.full(11, 5.0)])
+    np.testing.assert_array_equal(views[1], np.full(22, 2.0))
+    # The whole-exploration mean, which the detectors read, is unchanged.
+    np.testing.assert_allclose(ex.per_exploration()[0][0], (n_rest + 20) / n)
+    with pytest.raises(ShapeError, match="at rest"):
+        ex.subset(np.arange(2 * n) < n_rest).discovery_features()
+
+
 def test_exploration_state_names_the_contact_at_rest_and_what_the_movements_reached():
     from manigraph.pipeline.learn import EXPLORATION_HOLD, exploration_state
 

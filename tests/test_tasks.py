@@ -162,6 +162,29 @@ def test_over_groove_says_whether_the_peg_is_inside_the_grooves_width():
     assert seen[-1] == ("insert", True) and seen[-2][1] is True
 
 
+def test_head_edge_says_the_blade_rests_on_the_heads_end_not_across_its_top():
+    cfg = config_for("unscrew")
+    planned = Episode(cfg, seed=0)  # the teacher aims where the screw was demonstrated
+    approach, touch = planned.task.demonstration(
+        planned.sim, planned.scene, np.random.default_rng(0)
+    )[:2]
+    planned.close()
+    seen = {}
+    for offset in (0.0, 0.007):
+        ep = Episode(cfg, Perturbation(object_offset=(offset, 0.0)), seed=0)
+        try:
+            ep.run(approach)
+            ep.run(touch)
+            seen[offset] = (ep.contact_state(), ep.contact_states())
+        finally:
+            ep.close()
+    (nominal, nominal_all), (missed, missed_all) = seen[0.0], seen[0.007]
+    assert nominal["tip_contact"] and not nominal["head_edge"]
+    assert missed["tip_contact"] and missed["head_edge"]  # touch alone reads the same
+    assert not any(s["head_edge"] for s in nominal_all)
+    assert not any(s["head_edge"] and not s["tip_contact"] for s in missed_all)
+
+
 def test_same_seed_same_signals_other_seed_other_signals():
     cfg = TaskConfig("peg", groove="straight")
 

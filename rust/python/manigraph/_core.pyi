@@ -231,6 +231,7 @@ class ManipulationGraph:
         *,
         detector_features: ArrayLike | None = None,
         detector_rows: ArrayLike | None = None,
+        discovery_features: ArrayLike | None = None,
         n_modes: int | None = None,
         max_modes: int = 12,
         seed: int = 0,

@@ -378,10 +378,13 @@ impl PyManipulationGraph {
     /// exploration the skill it followed (N,) and whether that execution was nominal (N,).
     /// With `detector_features` (M, F) and `detector_rows` (M,) naming each row's exploration,
     /// the mode detector is fitted on those rows (e.g. the short windows the oracle judges)
-    /// instead of on `features`.
+    /// instead of on `features`. With `discovery_features` (N, G), one row per exploration
+    /// like `features`, modes are clustered from those rows instead (the detectors still
+    /// read `features`).
     #[staticmethod]
     #[pyo3(signature = (skill_graph, features, skills, nominal, *, detector_features=None,
-                        detector_rows=None, n_modes=None, max_modes=12, seed=0))]
+                        detector_rows=None, discovery_features=None, n_modes=None, max_modes=12,
+                        seed=0))]
     #[allow(clippy::too_many_arguments)]
     fn build(
         py: Python<'_>,
@@ -391,11 +394,20 @@ impl PyManipulationGraph {
         nominal: &Bound<'_, PyAny>,
         detector_features: Option<&Bound<'_, PyAny>>,
         detector_rows: Option<&Bound<'_, PyAny>>,
+        discovery_features: Option<&Bound<'_, PyAny>>,
         n_modes: Option<usize>,
         max_modes: usize,
         seed: u64,
     ) -> PyResult<Self> {
         let (f, rows, dim) = matrix(py, "features", features)?;
+        let discovery = match discovery_features {
+            None => None,
+            Some(d) => {
+                let (d, n, ddim) = matrix(py, "discovery_features", d)?;
+                check_rows("discovery_features", n, rows)?;
+                Some((d, ddim))
+            }
+        };
         let detector = match (detector_features, detector_rows) {
             (None, None) => None,
             (Some(df), Some(dr)) => {
@@ -437,7 +449,8 @@ impl PyManipulationGraph {
         let sg = skill_graph.inner.clone();
         let (inner, labels) = py.detach(|| {
             guarded(|| {
-                let set = core::discover_modes(&f, dim, &explorations, sg.num_skills(), &options)?;
+                let (df, ddim) = discovery.as_ref().map_or((&f, dim), |(d, k)| (d, *k));
+                let set = core::discover_modes(df, ddim, &explorations, sg.num_skills(), &options)?;
                 let labels = set.labels.clone();
                 let graph = match &detector {
                     None => core::ManipulationGraph::new(sg, set, &f, dim)?,

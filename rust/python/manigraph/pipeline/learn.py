@@ -139,6 +139,31 @@ class ExplorationSet:
         first = np.array([np.flatnonzero(index == i)[0] for i in range(len(ids))])
         return feats, self.skill[first], self.nominal[first], index
 
+    def discovery_features(self) -> np.ndarray:
+        """One row per exploration (``per_exploration`` order), what modes are clustered
+        from: the mean of its windows at rest and the mean of the others, side by side.
+
+        The mean over a whole exploration mixes a contact state with how it answers being
+        pushed; two states that differ at rest but answer the movements alike then look the
+        same. The screwdriver resting on the head's jaw aligned with the slot, or at the
+        head's end with the screw 6-9 mm off, read alike over the whole exploration (one mode,
+        so the miss went undetected) and apart at rest (1.1 N against 0.1 N).
+        """
+        ids, index = np.unique(self.exploration, return_inverse=True)
+        out = np.empty((len(ids), 2 * self.features.shape[1]))
+        for i in range(len(ids)):
+            rows = self.features[index == i]
+            # Window k of an exploration ends at frame MODE_WINDOW + k MODE_STRIDE.
+            ends = MODE_WINDOW + MODE_STRIDE * np.arange(len(rows))
+            rest = ends <= EXPLORATION_REST
+            if rest.all() or not rest.any():
+                raise ShapeError(
+                    f"exploration {ids[i]} has {len(rows)} windows: it needs windows at rest "
+                    f"(its first {EXPLORATION_REST} frames) and after"
+                )
+            out[i] = np.concatenate([rows[rest].mean(axis=0), rows[~rest].mean(axis=0)])
+        return out
+
     def exploration_states(self) -> list[str]:
         """The ground-truth state of each exploration, in ``per_exploration`` order."""
         _, index = np.unique(self.exploration, return_inverse=True)
@@ -296,7 +321,9 @@ def explore_replays(
 def manipulation_graph_from(
     skill_graph: SkillGraph, explorations: ExplorationSet, seed: int = 0, **options
 ) -> ManipulationGraph:
-    """Modes from one row per exploration (000 §III-D); the detector from their windows."""
+    """Modes from one row per exploration (000 §III-D): its rest and its movements side by
+    side (``ExplorationSet.discovery_features``); the online detector from the windows, the
+    exploration detector from each exploration's mean window."""
     feats, skills, nominal, rows = explorations.per_exploration()
     return ManipulationGraph.build(
         skill_graph,
@@ -305,6 +332,7 @@ def manipulation_graph_from(
         nominal,
         detector_features=explorations.features,
         detector_rows=rows,
+        discovery_features=explorations.discovery_features(),
         seed=seed,
         **options,
     )

@@ -427,7 +427,7 @@ class Run:
         }
         write_json(self.path("report.json"), report)
         train, _ = self.explorations()
-        feats, *_ = train.per_exploration()
+        feats = train.discovery_features()  # what the modes were clustered from
         labels = np.array(json.loads(self.path("mode_labels.json").read_text()))
         names = {m["id"]: f"M{m['id']} {m['state'][:18]}" for m in ev["modes"]}
         plot_similarity(self.path("similarity.png"), feats, labels, names)
