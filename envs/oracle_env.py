@@ -129,7 +129,7 @@ class OracleEnv(gym.Env):
     def start_episode(self, seed: int | None) -> int:
         """Builds the episode (replaying to a failure for the recovery kind); returns the skill
         the oracle starts at."""
-        from manigraph.policies.replay import GraphReplay
+        from manigraph.policies.replay import GraphReplay, task_judge
 
         if self.episode is not None:
             self.episode.close()
@@ -145,7 +145,11 @@ class OracleEnv(gym.Env):
                 ep = Episode(self.config, self.case.draw(rng), int(rng.integers(2**31)))
                 # The papers' strategy (goal detection, retry with +1 N) runs until it fails.
                 replay = GraphReplay(
-                    self.plan, self.graph, max_retries=START_RETRIES, stop_at_failure=True
+                    self.plan,
+                    self.graph,
+                    max_retries=START_RETRIES,
+                    stop_at_failure=True,
+                    judge=task_judge(self.config),
                 )
                 result, _ = replay.run(ep)
                 self.episode = ep

@@ -88,13 +88,14 @@ def policy_replay(
     rl_policy: Callable | None = None,
     seed: int = 0,
     goal_detectors: dict | None = None,
+    judge: str = "online",
 ):
     from manigraph.policies.replay import GraphReplay
 
     if name == "open_loop":
-        return GraphReplay(plan, graph, goal_detection=False)
+        return GraphReplay(plan, graph, goal_detection=False, judge=judge)
     if name == "retry":
-        return GraphReplay(plan, graph, max_retries=RETRIES)
+        return GraphReplay(plan, graph, max_retries=RETRIES, judge=judge)
     if name == "retry_tactile":  # 001's own: the skills' ST-HMP goal detectors, retry +1 N
         if not goal_detectors:
             raise ValueError("retry_tactile needs goal detectors (learn.goal_detectors_from)")
@@ -102,12 +103,15 @@ def policy_replay(
     if name == "random":
         rng = np.random.default_rng(seed)
         return GraphReplay(
-            plan, graph, recovery=lambda obs: rng.uniform(-1, 1, ACTION_DIM).astype(np.float32)
+            plan,
+            graph,
+            recovery=lambda obs: rng.uniform(-1, 1, ACTION_DIM).astype(np.float32),
+            judge=judge,
         )
     if name == "rl":
         if rl_policy is None:
             raise ValueError("the rl policy needs a trained model")
-        return GraphReplay(plan, graph, recovery=rl_policy)
+        return GraphReplay(plan, graph, recovery=rl_policy, judge=judge)
     raise ValueError(f"unknown policy {name!r}; known: {list(POLICIES)}")
 
 
@@ -124,6 +128,8 @@ def evaluate_policy(
     goal_detectors: dict | None = None,
 ) -> PolicyEvaluation:
     """``n`` nominal and ``n`` perturbed executions on held-out seeds."""
+    from manigraph.policies.replay import task_judge
+
     case = failures.failure_case(config, failure_case)
     ev = PolicyEvaluation(name, Rate(0, 0), Rate(0, 0))
     runs = [(True, k) for k in range(n)] + [(False, k) for k in range(n)]
@@ -132,7 +138,9 @@ def evaluate_policy(
         p = failures.nominal(config, rng) if nominal else case.draw(rng)
         ep = Episode(config, p, int(rng.integers(2**31)))
         try:
-            replay = policy_replay(name, plan, graph, rl_policy, seed + k, goal_detectors)
+            replay = policy_replay(
+                name, plan, graph, rl_policy, seed + k, goal_detectors, task_judge(config)
+            )
             result, _ = replay.run(ep)
         finally:
             ep.close()

@@ -15,11 +15,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from manigraph._core import ManipulationGraph, Oracle
+from manigraph._core import ManipulationGraph, Oracle, window_features
 from manigraph.envs.control import Motion
 from manigraph.envs.driver import FRAMES_PER_STEP, Driver
 from manigraph.envs.episodes import Episode, oracle_frame
-from manigraph.envs.exploration import confirm_by_probe
+from manigraph.envs.exploration import confirm_by_probe, explore, explores_rotations
 from manigraph.envs.haptics import frame_arrays
 from manigraph.goals import GoalDetector, GoalStream
 from manigraph.skills import PlannedSkill
@@ -36,7 +36,9 @@ RETRY_FORCE = 1.0  # N per retry (METHODS §4)
 class Watch:
     """One oracle environment fed a replay's frames; remembers what the oracle said."""
 
-    def __init__(self, graph: ManipulationGraph, config: dict | None = None) -> None:
+    def __init__(
+        self, graph: ManipulationGraph, config: dict | None = None, online: bool = True
+    ) -> None:
         cfg = {"advance": False, "termination": "goal"}
         cfg.update(config or {})
         self.oracle = Oracle(graph, 1, cfg)
@@ -48,6 +50,9 @@ class Watch:
         # The oracle's verdict on the task: the goal skill's success mode was the last mode
         # entered (a failure entered afterwards takes it back).
         self.goal_held = False
+        # Whether the window verdicts decide goals and the task's verdict (off where the
+        # explorations after each skill judge them, GraphReplay's judge="exploration").
+        self.online = online
 
     def set_skill(self, skill: int) -> None:
         self.oracle.set_skill(0, skill)
@@ -65,12 +70,29 @@ class Watch:
         out = self.oracle.step(frames.reshape(1, -1, frames.shape[-1]))
         j = {k: v[0] for k, v in out.items()}
         self.mode = int(j["mode"])
+        if not self.online:
+            return j
         self.reached |= bool(j["success"])
         if j["success"]:
             self.goal_held = self.skill == self.goal_skill
         elif j["failure"]:
             self.goal_held = False
         return j
+
+
+#: How goal detection judges a skill's outcome (see GraphReplay).
+JUDGES = ("online", "exploration")
+
+
+def task_judge(config) -> str:
+    """The judge a task's replays use: ``"exploration"`` for unscrewing, ``"online"`` else.
+
+    The twisting skills end while the screw turns, and mode discovery's explorations after each
+    skill leave the blade preloaded against the slot (0.6 N lateral at rest): the windows of a
+    replay without them match no mode, and the oracle missed 26 of 60 nominal successes. The
+    peg and grasp skills end at rest, where the online windows show the state.
+    """
+    return "exploration" if config.task == "unscrew" else "online"
 
 
 #: A recovery policy: observation -> action.
@@ -156,6 +178,13 @@ class GraphReplay:
     policy that takes over, for at most ``recovery_steps`` steps, where a goal was not detected.
     ``stop_at_failure`` ends the replay at the first undetected goal (a recovery environment
     starts there). ``after_skill`` runs after each skill (the explorations of mode discovery).
+
+    ``judge``: how goal detection sees a skill's outcome. ``"online"``: the oracle's verdicts
+    on the windows of the motion's last part. ``"exploration"``: as 000 executes a
+    manipulation graph, the exploratory movements of mode discovery after the skill, their
+    mean window classified by the graph's exploration detector (:func:`task_judge` says
+    which tasks need it); open loop then explores after every skill too, without acting on
+    what it sees.
     """
 
     def __init__(
@@ -171,9 +200,15 @@ class GraphReplay:
         after_skill: Callable[[Episode, int, PlannedSkill], None] | None = None,
         oracle_config: dict | None = None,
         goal_detectors: Mapping[int, GoalDetector] | None = None,
+        judge: str = "online",
     ) -> None:
         if graph is None and (goal_detection or recovery is not None):
             raise ValueError("goal detection and recovery need a manipulation graph")
+        if judge not in JUDGES:
+            raise ValueError(f"judge = {judge!r}: must be one of {list(JUDGES)}")
+        if judge == "exploration" and goal_detectors:
+            raise ValueError("judge='exploration' and tactile goal detectors exclude each other")
+        self.judge = judge
         self.plan, self.graph = plan, graph
         self.goal_detection, self.max_retries = goal_detection, max_retries
         self.recovery, self.recovery_steps = recovery, recovery_steps
@@ -182,7 +217,11 @@ class GraphReplay:
         self.goal_detectors = dict(goal_detectors or {})
 
     def run(self, episode: Episode) -> tuple[ReplayResult, Watch | None]:
-        watch = Watch(self.graph, self.oracle_config) if self.graph is not None else None
+        watch = (
+            Watch(self.graph, self.oracle_config, online=self.judge == "online")
+            if self.graph is not None
+            else None
+        )
         result = ReplayResult(False, False)
         plan_index = {p.skill: i for i, p in enumerate(self.plan)}
         i = 0
@@ -219,21 +258,49 @@ class GraphReplay:
             if self.after_skill is not None:
                 self.after_skill(episode, i, ps)
             # With skip_ahead the oracle may have recognised a skill further on: go on after it.
-            at = watch.skill if watch is not None and self.goal_detection else ps.skill
+            online = watch is not None and self.goal_detection and self.judge == "online"
+            at = watch.skill if online else ps.skill
             i = max(i, plan_index.get(at, i)) + 1
         if watch is not None:
             result.oracle_goal = watch.goal_held
         result.success = bool(episode.recording().success)
         return result, watch
 
+    def _explore_and_judge(self, episode, watch, ps) -> bool:
+        """Explores after the skill and judges the exploration against its modes."""
+        from manigraph.pipeline.learn import MODE_STRIDE, MODE_WINDOW
+
+        first, last = explore(episode, rotations=explores_rotations(episode.config))
+        frames = episode.oracle_frames(first, last)
+        watch.feed(frames)  # the watching oracle sees every frame
+        x = window_features(frames, MODE_WINDOW, MODE_STRIDE).mean(axis=0)
+        success, failure, _ = self.graph.judge(ps.skill, x)
+        if success:
+            watch.goal_held = ps.skill == watch.goal_skill
+        elif failure or ps.skill == watch.goal_skill:
+            watch.goal_held = False
+        return bool(success)
+
     def _run_motion(self, episode, watch, ps, target, force) -> bool:
         # With goal detection the target is held a moment, so that the oracle's window can
         # fill with the state the skill ended in.
-        hold = GOAL_HOLD if self.goal_detection else 0.0
+        # Judged by exploration, open loop explores after every skill too (it only does not
+        # act on the verdicts): the world a skill ends in is then the one mode discovery saw,
+        # where explorations after every skill had pushed and turned the tool.
+        by_exploration = watch is not None and self.judge == "exploration"
+        hold = GOAL_HOLD if self.goal_detection and not by_exploration else 0.0
         motion = Motion(f"skill_{ps.skill}", target, ps.duration, ps.grip, force, hold=hold)
         if watch is None:
             episode.run(motion)
             return False
+        if by_exploration:
+
+            def watched(frame) -> bool:
+                watch.feed(oracle_frame(frame)[None, :])
+                return False  # the skill runs its whole motion: the exploration judges it
+
+            episode.run(motion, watched)
+            return self._explore_and_judge(episode, watch, ps)
         check_from = int(GOAL_WINDOW_SHARE * motion.frames)
         count = [0]
         detector = self.goal_detectors.get(ps.skill) if self.goal_detection else None

@@ -34,3 +34,44 @@ def test_the_failure_case_is_reported_where_it_happens(tiny_peg_run):
     result = _run(tiny_peg_run, case.draw(np.random.default_rng(3)), seed=78)
     assert not result.success  # ground truth: the board moved, the open-loop plan misses
     assert result.first_failure is not None and not result.oracle_goal
+
+
+def test_the_judge_is_checked():
+    import pytest
+
+    with pytest.raises(ValueError, match="judge"):
+        replay.GraphReplay([], None, goal_detection=False, judge="windows")
+
+
+def test_unscrewing_is_judged_by_the_explorations_after_each_skill():
+    """The twisting skills end while the screw turns: the bundled unscrew graph's online
+    windows match no mode there, the explorations of 000's execution do. Nominal, every goal
+    is seen and the oracle's verdict on the task is success; with the screw 6-9 mm off, the
+    miss is seen after the first skill, open loop or not, and the verdict is failure."""
+    from manigraph.envs.oracle_env import load_task_graph
+    from manigraph.envs.tasks import TaskConfig
+    from manigraph.skills import replay_plan
+
+    cfg = TaskConfig("unscrew")
+    assert replay.task_judge(cfg) == "exploration"
+    graph = load_task_graph(cfg, None)
+    plan = replay_plan(graph.skill_graph)
+    case = failures.failure_case(cfg, "miss_head")
+    for perturbation, goal_detection in [
+        (NOMINAL, True),
+        (case.draw(np.random.default_rng(0)), True),
+        (case.draw(np.random.default_rng(1)), False),
+    ]:
+        ep = Episode(cfg, perturbation, seed=5)
+        try:
+            result, _ = replay.GraphReplay(
+                plan, graph, goal_detection=goal_detection, judge="exploration"
+            ).run(ep)
+        finally:
+            ep.close()
+        detected = [r.goal_detected for r in result.runs]
+        if perturbation is NOMINAL:
+            assert result.success and result.oracle_goal and all(detected)
+        else:
+            assert not result.success and not result.oracle_goal and not detected[0]
+            assert (result.first_failure == 0) is goal_detection
