@@ -4,7 +4,8 @@
 Two kinds per task:
 
 ``"recovery"``
-    Reset replays the skill graph, with the oracle as goal detector, under a perturbation of the
+    Reset replays the skill graph, with the oracle as goal detector (for unscrewing, the
+    explorations after each skill: ``replay.task_judge``), under a perturbation of the
     task's failure case until a skill's goal is not detected: the episode starts there, in a
     discovered failure mode, and terminates when the oracle sees that skill's success mode and
     a probe confirms it (the oracle's ``verify``: within that step the hand runs the graph's
