@@ -90,7 +90,8 @@ def task_judge(config) -> str:
     The twisting skills end while the screw turns, and mode discovery's explorations after each
     skill leave the blade preloaded against the slot (0.6 N lateral at rest): the windows of a
     replay without them match no mode, and the oracle missed 26 of 60 nominal successes. The
-    peg and grasp skills end at rest, where the online windows show the state.
+    peg's skills end at rest, where the online windows show the state (oracle agreement 100%
+    of 60 and of 120); grasp is not measured yet.
     """
     return "exploration" if config.task == "unscrew" else "online"
 
