@@ -85,11 +85,11 @@ def electrode_baselines(seed: int = 7) -> np.ndarray:
 
 
 class HapticModel:
-    """Turns sub-step sensor histories into frame values; holds the filter and tare state."""
+    """Turns sub-step sensor histories into frame values; holds the filter and tare state.
+    The noise comes in as standard normals (``z``): the simulation draws a frame's at once."""
 
-    def __init__(self, noise: NoiseModel, rng: np.random.Generator) -> None:
+    def __init__(self, noise: NoiseModel) -> None:
         self.noise = noise
-        self.rng = rng
         self.spread = electrode_spread_matrix()
         dirs = electrode_directions()
         # Shear pushes the skin toward electrodes whose tangential direction matches it.
@@ -118,19 +118,14 @@ class HapticModel:
     def set_tare(self, ft_mean: np.ndarray) -> None:
         self.tare = ft_mean.copy()
 
-    def wrist(self, force: np.ndarray, torque: np.ndarray) -> np.ndarray:
-        """(22, 3) force and torque histories -> tared, noisy frame mean (6,)."""
-        ft = np.concatenate([force.mean(axis=0), torque.mean(axis=0)])
-        return self.wrist_of_mean(ft, self.rng.standard_normal(6))
-
-    def wrist_of_mean(self, ft_mean: np.ndarray, z: np.ndarray) -> np.ndarray:
+    def wrist(self, ft_mean: np.ndarray, z: np.ndarray) -> np.ndarray:
         """The frame's mean force and torque (6,) -> tared, with the noise of the standard
         normals ``z`` (6,)."""
         return ft_mean - self.tare + self.ft_sd * z
 
-    def electrodes(self, touch: np.ndarray, pad: np.ndarray, z=None) -> np.ndarray:
+    def electrodes(self, touch: np.ndarray, pad: np.ndarray, z: np.ndarray) -> np.ndarray:
         """(3, 19) region forces (frame means) and (3, 3) pad deflection -> (3, 19) counts;
-        ``z`` (3, 19): the noise's standard normals (drawn when not given)."""
+        ``z`` (3, 19): the noise's standard normals."""
         pressure = touch @ self.spread.T  # (3, 19)
         sat = ELECTRODE_SATURATION * (
             1.0 - np.exp(-ELECTRODE_GAIN * pressure / ELECTRODE_SATURATION)
@@ -139,13 +134,11 @@ class HapticModel:
         shear = pad @ self.shear_dirs.T  # (3, 19): deflection along each electrode's direction
         stretch = SHEAR_GAIN * shear * np.tanh(load)
         counts = self.baselines + sat + stretch
-        if z is None:
-            z = self.rng.standard_normal(counts.shape)
         return counts + self.noise.electrodes * z
 
-    def vibration(self, accel: np.ndarray, z=None) -> np.ndarray:
+    def vibration(self, accel: np.ndarray, z: np.ndarray) -> np.ndarray:
         """(22, 3, 3) accelerations in the pad frames -> (3, 22) high-passed PAC samples;
-        ``z`` (3, 22): the noise's standard normals (drawn when not given)."""
+        ``z`` (3, 22): the noise's standard normals."""
         x = accel @ self.pac  # (22, 3)
         prev_in = x[0] if self.hp_prev_in is None else self.hp_prev_in
         dx = np.empty_like(x)
@@ -153,10 +146,7 @@ class HapticModel:
         np.subtract(x[1:], x[:-1], out=dx[1:])
         out = self.hp_matrix @ dx + self.hp_decay[:, None] * self.hp_prev_out[None, :]
         self.hp_prev_in, self.hp_prev_out = x[-1], out[-1]
-        out = out.T
-        if z is None:
-            z = self.rng.standard_normal(out.shape)
-        return out + self.noise.vibration * z
+        return out.T + self.noise.vibration * z
 
     def with_virtual(self, electrodes: np.ndarray) -> np.ndarray:
         """(3, 19) -> (3, 21): E1..E19, V1, V2."""

@@ -56,7 +56,7 @@ class Simulation:
             raise ValueError("the scene's timestep must be 1/2200 s (22 sub-steps per 10 ms frame)")
         self.noise = noise if noise is not None else NoiseModel()
         self.rng = np.random.default_rng(seed)
-        self.haptics = HapticModel(self.noise, self.rng)
+        self.haptics = HapticModel(self.noise)
         self._render_size = render_size
         self._renderer = None
         m = self.model
@@ -147,7 +147,7 @@ class Simulation:
         # All of the frame's noise in one draw, in the order the sensors were once drawn one
         # by one (wrist 6, electrodes 57, vibration 66, position 3, angle 3): the same values.
         z = self.rng.standard_normal(_NOISE_DRAWS)
-        ft = hm.wrist_of_mean(mean[: c["torque"].stop], z[:6])
+        ft = hm.wrist(mean[: c["torque"].stop], z[:6])
         touch = mean[c["touch"]].reshape(fingers, len(ELECTRODES))
         pad = mean[c["pad"]].reshape(fingers, 3)[:, 1:]  # shear deflections
         e = 6 + fingers * len(ELECTRODES)
