@@ -276,7 +276,7 @@ class UnscrewTask(Task):
         zh = scenes.BLOCK_TOP + scenes.HEAD_HEIGHT
         tip_z = sim.data.site_xpos[self.tip][2]
         touching = sim.in_contact(self.blade, self.head)
-        tip_xy = sim.data.site_xpos[self.tip][:2] - sim.data.body("screw").xpos[:2]
+        tip_xy = sim.data.site_xpos[self.tip][:2] - sim.data.xpos[self.screw][:2]
         over_slot = np.linalg.norm(tip_xy) < 0.001
         turned = abs(sim.data.qpos[self.turn]) > 0.02
         # The blade's centre beyond the head's square while it touches the head: it rests on
