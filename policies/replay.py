@@ -5,7 +5,8 @@ failure (manigraph's step).
 The oracle is the goal detector: a skill ends when the oracle sees the success mode of that
 skill, or of one further along the graph. Without goal detection (open loop) each skill runs
 its learned duration. Either way the oracle watches every frame, so its verdicts can be compared
-with the simulator's ground truth afterwards.
+with the simulator's ground truth afterwards; where a task is judged by exploration
+(``task_judge``), the verdicts are those of the explorations after each skill instead.
 """
 
 from __future__ import annotations
@@ -51,7 +52,8 @@ class Watch:
         # entered (a failure entered afterwards takes it back).
         self.goal_held = False
         # Whether the window verdicts decide goals and the task's verdict (off where the
-        # explorations after each skill judge them, GraphReplay's judge="exploration").
+        # explorations after each skill judge them, GraphReplay's judge="exploration": then
+        # only a recovery policy's steps are fed, and they only set ``mode``).
         self.online = online
 
     def set_skill(self, skill: int) -> None:
@@ -273,7 +275,6 @@ class GraphReplay:
 
         first, last = explore(episode, rotations=explores_rotations(episode.config))
         frames = episode.oracle_frames(first, last)
-        watch.feed(frames)  # the watching oracle sees every frame
         x = window_features(frames, MODE_WINDOW, MODE_STRIDE).mean(axis=0)
         success, failure, _ = self.graph.judge(ps.skill, x)
         if success:
@@ -295,12 +296,8 @@ class GraphReplay:
             episode.run(motion)
             return False
         if by_exploration:
-
-            def watched(frame) -> bool:
-                watch.feed(oracle_frame(frame)[None, :])
-                return False  # the skill runs its whole motion: the exploration judges it
-
-            episode.run(motion, watched)
+            # The whole motion, unwatched: no window verdict counts, the exploration judges.
+            episode.run(motion)
             return self._explore_and_judge(episode, watch, ps)
         check_from = int(GOAL_WINDOW_SHARE * motion.frames)
         count = [0]
