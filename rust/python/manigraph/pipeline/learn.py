@@ -131,12 +131,18 @@ class ExplorationSet:
     # (N, 15) the exploration's mean region activation (contact templates, METHODS §7)
     regions: np.ndarray | None = None
 
+    def _windows(self) -> tuple[np.ndarray, list[np.ndarray]]:
+        """The exploration index of every window (into ``per_exploration``'s rows), and per
+        exploration the indices of its windows, in order."""
+        _, index = np.unique(self.exploration, return_inverse=True)
+        return index, [np.flatnonzero(index == i) for i in range(index.max() + 1)]
+
     def per_exploration(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """One row per exploration (the mean of its windows): features, skill, nominal, and
         the exploration index of every window into those rows."""
-        ids, index = np.unique(self.exploration, return_inverse=True)
-        feats = np.stack([self.features[index == i].mean(axis=0) for i in range(len(ids))])
-        first = np.array([np.flatnonzero(index == i)[0] for i in range(len(ids))])
+        index, windows = self._windows()
+        feats = np.stack([self.features[w].mean(axis=0) for w in windows])
+        first = np.array([w[0] for w in windows])
         return feats, self.skill[first], self.nominal[first], index
 
     def discovery_features(self) -> np.ndarray:
@@ -149,25 +155,24 @@ class ExplorationSet:
         head's end with the screw 6-9 mm off, read alike over the whole exploration (one mode,
         so the miss went undetected) and apart at rest (1.1 N against 0.1 N).
         """
-        ids, index = np.unique(self.exploration, return_inverse=True)
-        out = np.empty((len(ids), 2 * self.features.shape[1]))
-        for i in range(len(ids)):
-            rows = self.features[index == i]
+        _, windows = self._windows()
+        out = np.empty((len(windows), 2 * self.features.shape[1]))
+        for i, w in enumerate(windows):
+            rows = self.features[w]
             # Window k of an exploration ends at frame MODE_WINDOW + k MODE_STRIDE.
             ends = MODE_WINDOW + MODE_STRIDE * np.arange(len(rows))
             rest = ends <= EXPLORATION_REST
             if rest.all() or not rest.any():
                 raise ShapeError(
-                    f"exploration {ids[i]} has {len(rows)} windows: it needs windows at rest "
-                    f"(its first {EXPLORATION_REST} frames) and after"
+                    f"exploration {self.exploration[w[0]]} has {len(rows)} windows: it needs "
+                    f"windows at rest (its first {EXPLORATION_REST} frames) and after"
                 )
             out[i] = np.concatenate([rows[rest].mean(axis=0), rows[~rest].mean(axis=0)])
         return out
 
     def exploration_states(self) -> list[str]:
         """The ground-truth state of each exploration, in ``per_exploration`` order."""
-        _, index = np.unique(self.exploration, return_inverse=True)
-        return [self.state[int(np.flatnonzero(index == i)[0])] for i in range(index.max() + 1)]
+        return [self.state[int(w[0])] for w in self._windows()[1]]
 
     def exploration_regions(self) -> np.ndarray:
         """(explorations, 15) region activations, in ``per_exploration`` order."""
