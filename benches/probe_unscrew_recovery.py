@@ -22,7 +22,6 @@ import numpy as np
 
 import manigraph.envs.oracle_env as oracle_env
 from manigraph._core import window_features
-from manigraph.envs.exploration import REST
 from manigraph.envs.unscrew_v0 import UnscrewEnv
 from manigraph.pipeline.learn import EXPLORATION_REST, MODE_STRIDE, MODE_WINDOW, exploration_state
 
@@ -35,16 +34,13 @@ def main() -> None:
     probe = oracle_env.confirm_by_probe
 
     def reporting_probe(oracle, index, episode, judgement, posture=None, plan=None):
-        start = episode.frames
         out = probe(oracle, index, episode, judgement, posture, plan)
-        # The exploration is the probe's last frames: 1 s at rest, then 4 translations and
-        # 2 rotations of 0.5 s each (out and back); before it ran the next skill.
-        exploration = int(round(REST * 100)) + 6 * 50
-        explored = max(episode.frames - start - exploration, 0)
-        frames = episode.oracle_frames(start + explored)
+        # The probe's exploration: from its last moment at rest (the next skill ran before it).
+        first = [f for name, f in episode.motions if name == "explore_rest"][-1]
+        frames = episode.oracle_frames(first)
         x = window_features(frames, MODE_WINDOW, MODE_STRIDE).mean(axis=0)
         ve, vw = graph.classify(x), graph.classify_window(x)
-        state = exploration_state(episode.contact_states(start + explored), EXPLORATION_REST)
+        state = exploration_state(episode.contact_states(first), EXPLORATION_REST)
         print(
             f"   probe: exploration detector {ve.mode} (nearest {ve.nearest}, d {ve.distance:.1f}),"
             f" window detector {vw.mode} (d {vw.distance:.1f}); ground truth '{state}';"
