@@ -202,6 +202,15 @@ def test_modes_can_be_discovered_from_other_features_than_the_detectors_read(man
         mg.ManipulationGraph.build(
             graph.skill_graph, feats, skills, nominal, discovery_features=wide[:-1]
         )
+    wide[3, 5] = np.nan
+    with pytest.raises(mg.NonFiniteError, match=r"discovery_features.*row 3, column 5"):
+        mg.ManipulationGraph.build(
+            graph.skill_graph, feats, skills, nominal, discovery_features=wide
+        )
+    with pytest.raises(mg.InvalidParameterError, match="discovery_features"):
+        mg.ManipulationGraph.build(
+            graph.skill_graph, feats, skills, nominal, discovery_features=wide[:, :0]
+        )
 
 
 def test_novel_states_are_flagged_not_forced(manipulation):

@@ -76,7 +76,7 @@ impl Error {
 
 /// Checks that every value of a row-major `rows x cols` block is finite, naming the first
 /// offending entry.
-pub(crate) fn check_finite(name: &str, data: &[f64], cols: usize, row_offset: usize) -> Result<()> {
+pub fn check_finite(name: &str, data: &[f64], cols: usize, row_offset: usize) -> Result<()> {
     match data.iter().position(|v| !v.is_finite()) {
         None => Ok(()),
         Some(i) => Err(Error::NonFinite {

@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use manigraph_core::Error;
+use manigraph_core::error::check_finite;
 use manigraph_core::graph::{
     self as core, Document, Exploration, ModeOptions, Segment, SkillGraphOptions,
 };
@@ -405,6 +406,15 @@ impl PyManipulationGraph {
             Some(d) => {
                 let (d, n, ddim) = matrix(py, "discovery_features", d)?;
                 check_rows("discovery_features", n, rows)?;
+                // Checked here, under its own name: mode discovery would call it "features".
+                if ddim == 0 {
+                    return Err(to_py(Error::invalid(
+                        "discovery_features",
+                        "0 columns",
+                        "needs at least one feature per exploration",
+                    )));
+                }
+                check_finite("discovery_features", &d, ddim, 0).map_err(to_py)?;
                 Some((d, ddim))
             }
         };
