@@ -2,7 +2,7 @@
 
     python benches/bench_spectral.py [--quick]
 
-Prints wall time (best of 3), the speed ratio, the adjusted Rand index of both, and the k that
+Prints wall time (best of 5), the speed ratio, the adjusted Rand index of both, and the k that
 manigraph chose by itself (scikit-learn is told the true k).
 """
 
@@ -14,7 +14,7 @@ import time
 import manigraph as mg
 
 
-def best_of(f, repeats: int = 3) -> float:
+def best_of(f, repeats: int = 5) -> float:
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()

@@ -12,3 +12,10 @@ pub fn clear_upper_vector_state() {
         unsafe { std::arch::x86_64::_mm256_zeroupper() };
     }
 }
+
+/// Whether the CPU runs AVX2 and FMA, for kernels compiled for both beside a portable build.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+pub fn has_avx2_fma() -> bool {
+    std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+}

@@ -15,7 +15,8 @@ pub fn exp_nonpositive(x: f64) -> f64 {
     const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
     // Round to nearest by the 1.5 * 2^52 trick: no libm call, so the loop vectorises.
     const SHIFT: f64 = 6_755_399_441_055_744.0;
-    let k = (x * std::f64::consts::LOG2_E + SHIFT) - SHIFT;
+    let shifted = x * std::f64::consts::LOG2_E + SHIFT;
+    let k = shifted - SHIFT;
     let r = (x - k * LN2_HI) - k * LN2_LO;
     let mut p = 1.0 / 6_227_020_800.0;
     for c in [
@@ -35,7 +36,9 @@ pub fn exp_nonpositive(x: f64) -> f64 {
     ] {
         p = p * r + c;
     }
-    let bits = ((k as i64 + 1023) as u64) << 52;
+    // k sits in the low mantissa bits of `shifted` (its unit is 1): integer arithmetic on
+    // those bits vectorises, where a float-to-int conversion would not without AVX-512.
+    let bits = shifted.to_bits().wrapping_add(1023) << 52;
     p * f64::from_bits(bits)
 }
 

@@ -2,7 +2,7 @@
 //! diagonal, the random-walk Laplacian `L = I - D^-1 K` through its symmetric form, the number
 //! of clusters by the eigengap, and k-means++ on the eigenvector embedding.
 
-use faer::{Mat, Side};
+use faer::{Mat, MatRef, Side};
 
 use crate::cpu::clear_upper_vector_state;
 use crate::error::{Error, Result, check_rows};
@@ -17,8 +17,10 @@ use super::kmeans::kmeans;
 // clusters): on a Krylov breakdown its reorthogonalisation loops forever on the vanishing
 // residual. The block solver has a fixed size limit and drops vanishing vectors instead.
 
-/// Components at least this large try the block Krylov solver first.
-const PARTIAL_MIN: usize = 200;
+/// Components at least this large try the block Krylov solver first. Below, its basis (at most
+/// half the component) runs out before the Ritz pairs converge, and the full decomposition
+/// (2 ms at 200 points) is the cheaper way.
+const PARTIAL_MIN: usize = 300;
 /// Residual norm within which Ritz pairs count as converged (it bounds each eigenvalue's error).
 const RITZ_TOLERANCE: f64 = 1e-6;
 
@@ -84,22 +86,97 @@ fn neighbour_for_scale(n: usize) -> usize {
 
 /// Each point's distance to its k-th nearest distinct point (duplicates carry no scale), or
 /// to its farthest one when fewer are distinct; points with no distinct neighbour are skipped.
+/// One pass per row keeping the k smallest positive values in order (k is at most 7).
 fn knn_distances(d2: &[f64], n: usize, k: usize) -> Vec<f64> {
-    (0..n)
-        .filter_map(|i| {
-            let mut row: Vec<f64> = d2[i * n..(i + 1) * n]
-                .iter()
-                .copied()
-                .filter(|&v| v > 0.0)
-                .collect();
-            if row.is_empty() {
-                return None;
+    let mut nearest = vec![f64::INFINITY; k];
+    d2.chunks_exact(n)
+        .filter_map(|row| {
+            nearest.fill(f64::INFINITY);
+            let mut distinct = 0;
+            for &v in row {
+                if v > 0.0 {
+                    distinct += 1;
+                    if v < nearest[k - 1] {
+                        let mut at = k - 1;
+                        while at > 0 && nearest[at - 1] > v {
+                            nearest[at] = nearest[at - 1];
+                            at -= 1;
+                        }
+                        nearest[at] = v;
+                    }
+                }
             }
-            let kk = k.min(row.len());
-            let (_, kth, _) = row.select_nth_unstable_by(kk - 1, f64::total_cmp);
-            Some(kth.sqrt())
+            (distinct > 0).then(|| nearest[k.min(distinct) - 1].sqrt())
         })
         .collect()
+}
+
+/// Squared distances between all points, row-major `n x n`, both triangles (exactly
+/// symmetric: `(a - b)^2 = (b - a)^2`). Coordinate by coordinate over a transposed copy, so
+/// that the loop runs along a row and vectorises.
+fn squared_distances(points: &[f64], dim: usize) -> Vec<f64> {
+    #[cfg(target_arch = "x86_64")]
+    if crate::cpu::has_avx2_fma() {
+        // SAFETY: the CPU has AVX2 and FMA.
+        return unsafe { squared_distances_avx2(points, dim) };
+    }
+    squared_distances_any(points, dim)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn squared_distances_avx2(points: &[f64], dim: usize) -> Vec<f64> {
+    squared_distances_any(points, dim)
+}
+
+#[inline(always)]
+fn squared_distances_any(points: &[f64], dim: usize) -> Vec<f64> {
+    let n = points.len() / dim;
+    let coords: Vec<Vec<f64>> = (0..dim)
+        .map(|c| points.iter().skip(c).step_by(dim).copied().collect())
+        .collect();
+    let mut d2 = vec![0.0; n * n];
+    for (row, p) in d2.chunks_exact_mut(n).zip(points.chunks_exact(dim)) {
+        for (&pc, coord) in p.iter().zip(&coords) {
+            for (v, &q) in row.iter_mut().zip(coord) {
+                *v += (pc - q) * (pc - q);
+            }
+        }
+    }
+    d2
+}
+
+/// Turns squared distances into the affinities `exp(-d2 / (2 sigma^2))`, zero on the
+/// diagonal, in place (an n x n buffer costs about as much to fault in as to fill). Below
+/// e^-700 the value is set to 0: exp would give a subnormal there, many times slower, for an
+/// affinity nothing can tell from zero.
+fn to_affinities(d2: &mut [f64], n: usize, scale: f64) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::cpu::has_avx2_fma() {
+        // SAFETY: the CPU has AVX2 and FMA.
+        return unsafe { to_affinities_avx2(d2, n, scale) };
+    }
+    to_affinities_any(d2, n, scale)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn to_affinities_avx2(d2: &mut [f64], n: usize, scale: f64) {
+    to_affinities_any(d2, n, scale)
+}
+
+/// Row by row, with the diagonal cleared after: the inner loop stays free of index
+/// arithmetic and vectorises.
+#[inline(always)]
+fn to_affinities_any(d2: &mut [f64], n: usize, scale: f64) {
+    for (i, row) in d2.chunks_exact_mut(n).enumerate() {
+        for a in row.iter_mut() {
+            let e = (*a * scale).max(-745.0);
+            let x = exp_nonpositive(e);
+            *a = if e < -700.0 { 0.0 } else { x };
+        }
+        row[i] = 0.0;
+    }
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -143,15 +220,7 @@ pub fn spectral_clustering(
         return Err(Error::invalid("sigma", s, "must be finite and > 0"));
     }
 
-    // Row by row, both triangles: writing the mirror element instead would stride through
-    // memory a row length apart, and the cache misses cost more than the repeated arithmetic.
-    let mut d2 = vec![0.0; n * n];
-    for (i, row) in d2.chunks_exact_mut(n).enumerate() {
-        let p = &points[i * dim..(i + 1) * dim];
-        for (v, q) in row.iter_mut().zip(points.chunks_exact(dim)) {
-            *v = p.iter().zip(q).map(|(a, b)| (a - b) * (a - b)).sum();
-        }
-    }
+    let d2 = squared_distances(points, dim);
     // Pairwise distances, built only where the kernel width needs them.
     let distances = || -> Vec<f64> {
         (0..n)
@@ -192,22 +261,8 @@ pub fn spectral_clustering(
     });
     let scale = -0.5 / (sigma * sigma);
     clear_upper_vector_state();
-    // Zero diagonal. Below e^-700 the value is set to 0: exp would give a subnormal there,
-    // many times slower, for an affinity nothing can tell from zero. Row by row, with the
-    // diagonal cleared after: the inner loop stays free of index arithmetic and vectorises.
-    let mut affinity = vec![0.0; n * n];
-    for (i, (row, d_row)) in affinity
-        .chunks_exact_mut(n)
-        .zip(d2.chunks_exact(n))
-        .enumerate()
-    {
-        for (a, &v) in row.iter_mut().zip(d_row) {
-            let e = (v * scale).max(-745.0);
-            let x = exp_nonpositive(e);
-            *a = if e < -700.0 { 0.0 } else { x };
-        }
-        row[i] = 0.0;
-    }
+    let mut affinity = d2;
+    to_affinities(&mut affinity, n, scale);
     let degree: Vec<f64> = affinity.chunks(n).map(|r| r.iter().sum()).collect();
     if let Some(i) = degree.iter().position(|&g| g <= f64::MIN_POSITIVE) {
         return Err(Error::invalid(
@@ -224,11 +279,11 @@ pub fn spectral_clustering(
     // M = D^-1/2 K D^-1/2 has eigenvalues 1 - lambda(L): the smallest of L are the largest
     // of M, shifted to M + I so that all are positive.
     let wanted = (options.n_clusters.unwrap_or(options.max_clusters) + 1).min(n);
-    // Column-major, read from the symmetric affinity along its rows (contiguous).
-    let shifted = Mat::<f64>::from_fn(n, n, |i, j| {
-        affinity[j * n + i] * inv_sqrt_deg[i] * inv_sqrt_deg[j] + if i == j { 1.0 } else { 0.0 }
-    });
-    let mut spec = spectrum(&shifted, wanted)?;
+    let graph = Normalised {
+        affinity: &affinity,
+        inv_sqrt_deg: &inv_sqrt_deg,
+    };
+    let mut spec = spectrum(&graph, wanted)?;
     clear_upper_vector_state();
     let eigenvalues: Vec<f64> = spec.top.iter().map(|t| (2.0 - t.0).max(0.0)).collect();
 
@@ -246,7 +301,7 @@ pub fn spectral_clustering(
                 .unwrap_or(1)
         }
     };
-    let vectors = top_eigenvectors(&mut spec, n, k, &degree)?;
+    let vectors = top_eigenvectors(&mut spec, &graph, k, &degree)?;
     clear_upper_vector_state();
     // Random-walk eigenvectors v = D^-1/2 u, as the embedding (Shi & Malik).
     let mut embedding = vec![0.0; n * k];
@@ -270,10 +325,61 @@ pub fn spectral_clustering(
 /// eigenvalues such weak links split apart are degenerate as far as a Krylov solver can tell.
 const EDGE_FLOOR: f64 = 1e-8;
 
+/// The matrix `M + I = D^-1/2 K D^-1/2 + I` whose top eigenpairs are wanted, kept as the
+/// affinities and the degrees: the whole graph is only ever applied to blocks of vectors,
+/// never stored a second time (an n x n buffer costs as much to fault in as to fill).
+struct Normalised<'a> {
+    /// K, row-major and symmetric.
+    affinity: &'a [f64],
+    inv_sqrt_deg: &'a [f64],
+}
+
+impl Normalised<'_> {
+    fn n(&self) -> usize {
+        self.inv_sqrt_deg.len()
+    }
+
+    /// `M + I` restricted to `members` (sorted), column-major.
+    fn dense(&self, members: &[usize]) -> Mat<f64> {
+        let n = self.n();
+        let mut out = Mat::<f64>::zeros(members.len(), members.len());
+        for (c, &j) in members.iter().enumerate() {
+            let row = &self.affinity[j * n..(j + 1) * n];
+            let g = self.inv_sqrt_deg[j];
+            for (m, &i) in out.col_as_slice_mut(c).iter_mut().zip(members) {
+                *m = row[i] * self.inv_sqrt_deg[i] * g;
+            }
+            out[(c, c)] += 1.0;
+        }
+        out
+    }
+
+    /// `(M + I) V = S K S V + V` with `S = D^-1/2`, for the whole graph.
+    fn apply(&self, v: MatRef<f64>) -> Mat<f64> {
+        let n = self.n();
+        let s = self.inv_sqrt_deg;
+        let scaled = Mat::<f64>::from_fn(n, v.ncols(), |i, c| s[i] * v[(i, c)]);
+        // K is symmetric, so its row-major storage read column-major is K itself.
+        let k = MatRef::from_column_major_slice(self.affinity, n, n);
+        let mut out = k * &scaled;
+        for c in 0..v.ncols() {
+            for ((o, &si), &vi) in out
+                .col_as_slice_mut(c)
+                .iter_mut()
+                .zip(s)
+                .zip(v.col(c).iter())
+            {
+                *o = *o * si + vi;
+            }
+        }
+        out
+    }
+}
+
 /// Connected components of the graph whose edges are the normalised affinities above
-/// [`EDGE_FLOOR`] (read off `M + I`), each as its sorted point indices.
-fn components(shifted: &Mat<f64>) -> Vec<Vec<usize>> {
-    let n = shifted.nrows();
+/// [`EDGE_FLOOR`], each as its sorted point indices.
+fn components(graph: &Normalised) -> Vec<Vec<usize>> {
+    let n = graph.n();
     let mut seen = vec![false; n];
     let mut out = Vec::new();
     let mut stack = Vec::new();
@@ -286,8 +392,10 @@ fn components(shifted: &Mat<f64>) -> Vec<Vec<usize>> {
         let mut members = Vec::new();
         while let Some(i) = stack.pop() {
             members.push(i);
-            for j in 0..n {
-                if j != i && !seen[j] && shifted[(i, j)] > EDGE_FLOOR {
+            let row = &graph.affinity[i * n..(i + 1) * n];
+            let gi = graph.inv_sqrt_deg[i];
+            for (j, (&a, &gj)) in row.iter().zip(graph.inv_sqrt_deg).enumerate() {
+                if j != i && !seen[j] && a * gi * gj > EDGE_FLOOR {
                     seen[j] = true;
                     stack.push(j);
                 }
@@ -302,12 +410,20 @@ fn components(shifted: &Mat<f64>) -> Vec<Vec<usize>> {
 /// One (nearly) disconnected component of the graph and its share of the spectrum.
 struct Component {
     members: Vec<usize>,
-    /// `M + I` restricted to the component.
-    matrix: Mat<f64>,
+    /// `M + I` restricted to the component; None while the component is the whole graph and
+    /// no full decomposition has needed it.
+    matrix: Option<Mat<f64>>,
     /// Its largest eigenvalues, descending (at most the `m` asked for).
     values: Vec<f64>,
     /// Their eigenvectors, once computed.
     vectors: Option<Mat<f64>>,
+}
+
+impl Component {
+    fn matrix(&mut self, graph: &Normalised) -> &Mat<f64> {
+        self.matrix
+            .get_or_insert_with(|| graph.dense(&self.members))
+    }
 }
 
 /// The top of the spectrum of `M + I`, component by component. A graph of c (nearly)
@@ -321,37 +437,42 @@ struct Spectrum {
     top: Vec<(f64, usize, usize)>,
 }
 
-fn spectrum(a: &Mat<f64>, m: usize) -> Result<Spectrum> {
+fn spectrum(graph: &Normalised, m: usize) -> Result<Spectrum> {
     let mut comps = Vec::new();
-    for members in components(a) {
+    let groups = components(graph);
+    let whole = groups.len() == 1;
+    for members in groups {
         let s = members.len();
-        let matrix = Mat::<f64>::from_fn(s, s, |i, j| a[(members[i], members[j])]);
-        let want = m.min(s);
-        let partial = if s >= PARTIAL_MIN {
-            super::krylov::top_eigenpairs(&matrix, want, RITZ_TOLERANCE, s as u64)
-        } else {
-            None
+        let mut comp = Component {
+            matrix: (!whole).then(|| graph.dense(&members)),
+            members,
+            values: Vec::new(),
+            vectors: None,
         };
-        let (values, vectors) = if let Some((values, vectors)) = partial {
-            (values, Some(vectors))
+        let want = m.min(s);
+        let partial = if s < PARTIAL_MIN {
+            None
+        } else if let Some(a) = &comp.matrix {
+            super::krylov::top_eigenpairs(|v| a * v, s, want, RITZ_TOLERANCE, s as u64)
         } else {
-            let mut all =
-                matrix
-                    .self_adjoint_eigenvalues(Side::Lower)
-                    .map_err(|e| Error::Config {
-                        name: "eigendecomposition".into(),
-                        reason: format!("did not converge ({e:?})"),
-                    })?;
+            super::krylov::top_eigenpairs(|v| graph.apply(v), s, want, RITZ_TOLERANCE, s as u64)
+        };
+        if let Some((values, vectors)) = partial {
+            comp.values = values;
+            comp.vectors = Some(vectors);
+        } else {
+            let mut all = comp
+                .matrix(graph)
+                .self_adjoint_eigenvalues(Side::Lower)
+                .map_err(|e| Error::Config {
+                    name: "eigendecomposition".into(),
+                    reason: format!("did not converge ({e:?})"),
+                })?;
             all.reverse();
             all.truncate(want);
-            (all, None)
-        };
-        comps.push(Component {
-            members,
-            matrix,
-            values,
-            vectors,
-        });
+            comp.values = all;
+        }
+        comps.push(comp);
     }
     let mut top: Vec<(f64, usize, usize)> = comps
         .iter()
@@ -369,7 +490,13 @@ fn spectrum(a: &Mat<f64>, m: usize) -> Result<Spectrum> {
 /// The eigenvectors of the `k` largest eigenvalues, as columns over all points, with
 /// deterministic signs. A component that contributes only its top eigenvalue contributes its
 /// known eigenvector `D^1/2 1` on its points; others are decomposed.
-fn top_eigenvectors(spec: &mut Spectrum, n: usize, k: usize, degree: &[f64]) -> Result<Mat<f64>> {
+fn top_eigenvectors(
+    spec: &mut Spectrum,
+    graph: &Normalised,
+    k: usize,
+    degree: &[f64],
+) -> Result<Mat<f64>> {
+    let n = graph.n();
     let mut vectors = Mat::<f64>::zeros(n, k);
     for (c, comp) in spec.components.iter_mut().enumerate() {
         let ranks: Vec<(usize, usize)> = spec.top[..k]
@@ -390,7 +517,7 @@ fn top_eigenvectors(spec: &mut Spectrum, n: usize, k: usize, degree: &[f64]) -> 
         }
         let need = ranks.iter().map(|r| r.1).max().expect("non-empty") + 1;
         if comp.vectors.as_ref().is_none_or(|v| v.ncols() < need) {
-            comp.vectors = Some(full_eigenpairs(&comp.matrix, need)?.1);
+            comp.vectors = Some(full_eigenpairs(comp.matrix(graph), need)?.1);
         }
         let v = comp.vectors.as_ref().expect("set above");
         for &(col, rank) in &ranks {
