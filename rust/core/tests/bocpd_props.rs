@@ -3,7 +3,8 @@
 
 use manigraph_core::Error;
 use manigraph_core::bocpd::{
-    Bocpd, BocpdOptions, DecisionRule, NiwModel, NiwPrior, NormalGammaModel, NormalGammaPrior,
+    Bocpd, BocpdOptions, DecisionRule, FrameLanes, NiwModel, NiwPrior, NormalGammaModel,
+    NormalGammaPrior,
 };
 use manigraph_core::special::ln_gamma;
 use proptest::prelude::*;
@@ -118,7 +119,7 @@ fn fused_kernel_matches_naive_predictive() {
         model.write_prior(&mut block, lane);
     }
     // Lane 0 holds a run from the first frame; lane 1 a run started one frame later.
-    let mut out = [0.0; LANES];
+    let mut out = [[0.0; LANES]];
     for n in 0..rows.len() {
         let mut counts = [None; LANES];
         counts[0] = Some(n);
@@ -127,7 +128,9 @@ fn fused_kernel_matches_naive_predictive() {
         }
         // Lane 1 restarts from the prior inside the pass at n = 1.
         let fresh = (n == 1).then_some(1);
-        model.predict_and_absorb(&mut block, &counts, fresh, rows[n], &mut out);
+        let frame = FrameLanes { counts, fresh };
+        model.predict_and_absorb(&mut block, &[frame], rows[n], &mut out);
+        let out = out[0];
         let naive = naive_log_predictive(&prior, &rows[..n], rows[n]);
         assert!(
             (out[0] - naive).abs() < 1e-9,
@@ -229,6 +232,47 @@ fn diagonal_model_segments_too() {
     assert_eq!(seg.changepoints.len(), 2, "{:?}", seg.changepoints);
     for (c, t) in seg.changepoints.iter().zip(&truth) {
         assert!(c.abs_diff(*t) <= 5);
+    }
+}
+
+/// `run` absorbs a series in chunks of frames that pass each block together; frame-by-frame
+/// `update` must give bit for bit the same posterior, in every pruning mode (the capped one
+/// keeps enough blocks in use for whole chunks).
+#[test]
+fn chunked_run_equals_frame_by_frame_updates() {
+    let (data, _) = piecewise(6, &[60, 70, 50, 40], 2.0, 0.3, 5);
+    let modes = [
+        BocpdOptions::default(),
+        BocpdOptions {
+            exact: true,
+            ..Default::default()
+        },
+        BocpdOptions {
+            prune_below: 0.0,
+            max_run_lengths: Some(40),
+            ..Default::default()
+        },
+    ];
+    for options in modes {
+        let mut offline = niw(6, options.clone());
+        let seg = offline.run(&data).unwrap();
+        let mut online = niw(6, options.clone());
+        let (mut map, mut found) = (Vec::new(), Vec::new());
+        for x in data.chunks(6) {
+            let step = online.update(x).unwrap();
+            map.push(step.map_run_length);
+            found.extend(step.changepoint);
+        }
+        assert_eq!(seg.map_run_length, map, "{options:?}");
+        assert_eq!(seg.changepoints, found, "{options:?}");
+        let (a, b) = (
+            offline.run_length_distribution(),
+            online.run_length_distribution(),
+        );
+        assert_eq!(a.len(), b.len(), "{options:?}");
+        for ((ra, pa), (rb, pb)) in a.iter().zip(&b) {
+            assert_eq!((ra, pa.to_bits()), (rb, pb.to_bits()), "{options:?}");
+        }
     }
 }
 

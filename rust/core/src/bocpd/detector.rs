@@ -12,11 +12,14 @@ use crate::special::log_sum_exp;
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
-use super::model::{ConjugateModel, LANES, Lanes};
+use super::model::{ConjugateModel, FrameLanes, LANES, Lanes};
 
 /// Values this large overflow the squared deviations of any model: they are rejected rather
 /// than silently turning the posterior into NaN.
 const MAX_ABS_VALUE: f64 = 1e100;
+
+/// At most this many frames of a series are absorbed at a time (see `Bocpd::absorb`).
+const CHUNK: usize = 8;
 
 /// How changepoints are decided from the run-length posterior. A run is *confirmed* once it is
 /// at least `lag` frames old; frame s is declared a changepoint at the first step t >= s + lag at
@@ -148,9 +151,12 @@ pub struct Bocpd<M> {
     log_continue: f64,
     /// Blocks of `LANES` runs; slot `s` is lane `s % LANES` of block `s / LANES`.
     arena: Vec<Lanes>,
-    /// Per slot, the observation count of the run it holds (None: free).
-    slot_count: Vec<Option<usize>>,
-    slot_log_predictive: Vec<f64>,
+    /// Per slot, the frame its run starts at (None: free).
+    slot_start: Vec<Option<usize>>,
+    /// Per frame of the chunk in progress, per slot: `log p(x | run)`.
+    log_predictive: Vec<f64>,
+    /// Per block, per frame of the chunk in progress: which lanes take part.
+    frame_lanes: Vec<FrameLanes>,
     /// Runs per block, so that empty blocks are skipped.
     block_runs: Vec<usize>,
     /// Free slots, lowest first, which keeps the runs packed into few blocks.
@@ -175,8 +181,9 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
             log_continue: (-options.hazard).ln_1p(),
             options,
             arena: Vec::new(),
-            slot_count: Vec::new(),
-            slot_log_predictive: Vec::new(),
+            slot_start: Vec::new(),
+            log_predictive: Vec::new(),
+            frame_lanes: Vec::new(),
             block_runs: Vec::new(),
             free_slots: BinaryHeap::new(),
             runs: Vec::new(),
@@ -227,8 +234,7 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
         self.runs.clear();
         self.free_slots.clear();
         self.arena.clear();
-        self.slot_count.clear();
-        self.slot_log_predictive.clear();
+        self.slot_start.clear();
         self.block_runs.clear();
         self.t = 0;
         self.last_changepoint = 0;
@@ -237,14 +243,13 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
     }
 
     /// Takes the lowest free slot, adding a block when none is free. The slot still holds a
-    /// stale run: the next block pass restarts it from the prior (`fresh`).
+    /// stale run: the block pass of the frame it starts at restarts it from the prior (`fresh`).
     fn allocate_slot(&mut self) -> usize {
         if self.free_slots.is_empty() {
-            let first = self.slot_count.len();
+            let first = self.slot_start.len();
             self.arena
                 .resize(self.arena.len() + self.model.block_len(), Lanes::ZERO);
-            self.slot_count.resize(first + LANES, None);
-            self.slot_log_predictive.resize(first + LANES, 0.0);
+            self.slot_start.resize(first + LANES, None);
             self.block_runs.push(0);
             self.free_slots.extend((first..first + LANES).map(Reverse));
             // Idle lanes still take part in block updates: give them finite prior statistics.
@@ -267,7 +272,7 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
     }
 
     fn free_slot(&mut self, slot: usize) {
-        self.slot_count[slot] = None;
+        self.slot_start[slot] = None;
         self.block_runs[slot / LANES] -= 1;
         self.free_slots.push(Reverse(slot));
     }
@@ -296,36 +301,87 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
     pub fn update(&mut self, x: &[f64]) -> Result<Step> {
         self.check_frame(x, self.t)?;
         clear_upper_vector_state();
-        self.absorb(x);
-        Ok(self.readout())
+        let mut step = None;
+        self.absorb(x, |det| step = Some(det.readout()));
+        Ok(step.expect("one frame absorbed"))
     }
 
-    fn absorb(&mut self, x: &[f64]) {
-        let t = self.t;
-        // The hypothesis that x starts a run joins the block pass as a run with no observations.
-        let new_slot = self.allocate_slot();
-        self.slot_count[new_slot] = Some(0);
-        for run in &self.runs {
-            self.slot_count[run.slot] = Some(t - run.start);
+    /// Absorbs the frames `xs` (row-major, a chunk of a series), calling `after_frame` once
+    /// each frame's posterior is in place.
+    ///
+    /// Every block passes all the chunk's frames at once (the model keeps the block in cache
+    /// meanwhile), so each frame's run-start hypothesis gets its slot up front, and the
+    /// recursion then walks the frames with the predictives already computed. A run that a
+    /// frame prunes has been computed for the rest of the chunk in vain, which changes nothing:
+    /// lanes are independent, and every run's arithmetic is the same as frame by frame.
+    fn absorb(&mut self, xs: &[f64], mut after_frame: impl FnMut(&mut Self)) {
+        let d = self.model.dim();
+        let frames = xs.len() / d;
+        debug_assert!((1..=CHUNK).contains(&frames));
+        let t0 = self.t;
+        let mut births = [0; CHUNK];
+        for (f, birth) in births[..frames].iter_mut().enumerate() {
+            *birth = self.allocate_slot();
+            self.slot_start[*birth] = Some(t0 + f);
         }
+        let births = &births[..frames];
+        let slots = self.slot_start.len();
+        self.log_predictive.resize(frames * slots, 0.0);
         let len = self.model.block_len();
-        let mut counts = [None; LANES];
-        let mut out = [0.0; LANES];
+        let mut out = [[0.0; LANES]; CHUNK];
         for (b, &n_runs) in self.block_runs.iter().enumerate() {
             if n_runs == 0 {
                 continue;
             }
-            counts.copy_from_slice(&self.slot_count[b * LANES..(b + 1) * LANES]);
-            let fresh = (new_slot / LANES == b).then_some(new_slot % LANES);
+            let lanes = &self.slot_start[b * LANES..(b + 1) * LANES];
+            self.frame_lanes.clear();
+            self.frame_lanes.extend((0..frames).map(|f| {
+                let t = t0 + f;
+                let mut counts = [None; LANES];
+                for (c, start) in counts.iter_mut().zip(lanes) {
+                    *c = start.and_then(|s| t.checked_sub(s));
+                }
+                let fresh = (births[f] / LANES == b).then_some(births[f] % LANES);
+                FrameLanes { counts, fresh }
+            }));
             let block = &mut self.arena[b * len..(b + 1) * len];
             self.model
-                .predict_and_absorb(block, &counts, fresh, x, &mut out);
-            self.slot_log_predictive[b * LANES..(b + 1) * LANES].copy_from_slice(&out);
+                .predict_and_absorb(block, &self.frame_lanes, xs, &mut out[..frames]);
+            for (f, o) in out[..frames].iter().enumerate() {
+                self.log_predictive[f * slots + b * LANES..f * slots + (b + 1) * LANES]
+                    .copy_from_slice(o);
+            }
         }
+        let predictives = std::mem::take(&mut self.log_predictive);
+        for (f, &birth) in births.iter().enumerate() {
+            self.advance(birth, &predictives[f * slots..(f + 1) * slots]);
+            after_frame(self);
+        }
+        self.log_predictive = predictives;
+    }
+
+    /// Frames to absorb in one go, at most what the model asks for (see
+    /// `ConjugateModel::frames_per_call`). Each of a chunk's run-start hypotheses takes a lane from
+    /// the start, so while few blocks are in use the chunk is as long as their free lanes
+    /// (at least one frame): a short posterior does not pay for a block it does not need.
+    /// With many blocks in use, a whole chunk: one more block is then a small share.
+    fn chunk_frames(&self) -> usize {
+        let most = self.model.frames_per_call().clamp(1, CHUNK);
+        let active = self.block_runs.iter().filter(|&&n| n > 0).count();
+        if active >= 4 {
+            return most;
+        }
+        (active * LANES - self.runs.len()).clamp(1, most)
+    }
+
+    /// One frame of the recursion, given every slot's log predictive of it; `birth` holds the
+    /// hypothesis that the frame starts a run.
+    fn advance(&mut self, birth: usize, log_predictive: &[f64]) {
+        let t = self.t;
         if t == 0 {
             self.runs.push(Run {
                 start: 0,
-                slot: new_slot,
+                slot: birth,
                 log_mass: 0.0,
                 peak: 0.0,
             });
@@ -335,9 +391,9 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
         // Growth: every run continues. Changepoint: x starts a new run, from the whole previous
         // mass (normalised to 1) times the hazard.
         for run in &mut self.runs {
-            run.log_mass += self.log_continue + self.slot_log_predictive[run.slot];
+            run.log_mass += self.log_continue + log_predictive[run.slot];
         }
-        let new_log_mass = self.log_hazard + self.slot_log_predictive[new_slot];
+        let new_log_mass = self.log_hazard + log_predictive[birth];
         let log_z = log_sum_exp(
             self.runs
                 .iter()
@@ -352,12 +408,12 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
         if keep_new {
             self.runs.push(Run {
                 start: t,
-                slot: new_slot,
+                slot: birth,
                 log_mass: new_log_mass,
                 peak: 0.0,
             });
         } else {
-            self.free_slot(new_slot);
+            self.free_slot(birth);
         }
         self.t += 1;
     }
@@ -412,7 +468,7 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
                 *flag = true;
             } else {
                 dropped += run.log_mass.exp();
-                self.slot_count[run.slot] = None;
+                self.slot_start[run.slot] = None;
                 self.block_runs[run.slot / LANES] -= 1;
                 self.free_slots.push(Reverse(run.slot));
                 if self.record_retired {
@@ -511,15 +567,19 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
         let mut changepoints = Vec::new();
         let mut kept = 0usize;
         self.record_retired = true;
-        for x in data.chunks_exact(d) {
-            self.absorb(x);
-            kept += self.runs.len();
-            let step = self.readout();
-            map_run_length.push(step.map_run_length);
-            changepoints.extend(step.changepoint);
-            for (start, peak) in self.retired.drain(..) {
-                probability[start] = peak;
-            }
+        let mut rest = data;
+        while !rest.is_empty() {
+            let (chunk, tail) = rest.split_at(self.chunk_frames().min(rest.len() / d) * d);
+            rest = tail;
+            self.absorb(chunk, |det| {
+                kept += det.runs.len();
+                let step = det.readout();
+                map_run_length.push(step.map_run_length);
+                changepoints.extend(step.changepoint);
+                for (start, peak) in det.retired.drain(..) {
+                    probability[start] = peak;
+                }
+            });
         }
         self.record_retired = false;
         let now = rows - 1;
@@ -551,12 +611,17 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
         let mut exact = Bocpd::new(self.model.clone(), options)?;
         let d = self.model.dim();
         let mut post = vec![0.0; rows * rows];
-        for (t, x) in data.chunks_exact(d).enumerate() {
-            exact.absorb(x);
-            let row = &mut post[t * rows..(t + 1) * rows];
-            for run in &exact.runs {
-                row[t - run.start] = run.log_mass.exp();
-            }
+        let mut rest = data;
+        while !rest.is_empty() {
+            let (chunk, tail) = rest.split_at(exact.chunk_frames().min(rest.len() / d) * d);
+            rest = tail;
+            exact.absorb(chunk, |det| {
+                let t = det.t - 1;
+                let row = &mut post[t * rows..(t + 1) * rows];
+                for run in &det.runs {
+                    row[t - run.start] = run.log_mass.exp();
+                }
+            });
         }
         Ok(post)
     }

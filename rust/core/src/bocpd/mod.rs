@@ -8,6 +8,6 @@ mod normal_gamma;
 mod simd;
 
 pub use detector::{Bocpd, BocpdOptions, DecisionRule, Segmentation, Step};
-pub use model::{ConjugateModel, LANES, Lanes, Simd, detect_simd, has_hardware_fma};
+pub use model::{ConjugateModel, FrameLanes, LANES, Lanes, Simd, detect_simd, has_hardware_fma};
 pub use niw::{NiwModel, NiwPrior};
 pub use normal_gamma::{NormalGammaModel, NormalGammaPrior};

@@ -84,20 +84,35 @@ pub trait ConjugateModel: Send {
             e.0[lane] = *v;
         }
     }
-    /// For every lane with `counts[lane] = Some(n)`, a run holding n observations: writes
-    /// `log p(x | run)` to `out[lane]`, then absorbs `x` into the run. With `fresh = Some(l)`,
-    /// lane l first starts over from the prior (its `counts` entry must be `Some(0)`): fused into
-    /// the pass, this costs far less than rewriting a lane, which touches every cache line of
-    /// the block. Other lanes hold no run; their contents may change but stay finite, and their
-    /// `out` is meaningless.
+    /// How many frames the detector should hand [`Self::predict_and_absorb`] at once, at
+    /// most: a model whose blocks fit in L1 gains nothing from more than one.
+    fn frames_per_call(&self) -> usize {
+        1
+    }
+    /// For each frame in turn (`xs` holds them row-major) and every lane with
+    /// `frames[f].counts[lane] = Some(n)`, a run holding n observations: writes `log p(x_f |
+    /// run)` to `out[f][lane]`, then absorbs `x_f` into the run. With `frames[f].fresh =
+    /// Some(l)`, lane l first starts over from the prior (its count must be `Some(0)`): fused
+    /// into the pass, this costs far less than rewriting a lane, which touches every cache line
+    /// of the block. Other lanes hold no run; their contents may change but stay finite, and
+    /// their `out` is meaningless. Several frames per call let a model keep the block in cache
+    /// while they pass through it; the result is the same as one call per frame.
     fn predict_and_absorb(
         &mut self,
         block: &mut [Lanes],
-        counts: &[Option<usize>; LANES],
-        fresh: Option<usize>,
-        x: &[f64],
-        out: &mut [f64; LANES],
+        frames: &[FrameLanes],
+        xs: &[f64],
+        out: &mut [[f64; LANES]],
     );
+}
+
+/// Which lanes of a block hold a run at one frame, and which one (if any) starts at it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameLanes {
+    /// Observations each lane's run holds before the frame (None: no run).
+    pub counts: [Option<usize>; LANES],
+    /// The lane whose run starts at this frame (its count is `Some(0)`).
+    pub fresh: Option<usize>,
 }
 
 /// The instruction sets the kernels are compiled for, best first.

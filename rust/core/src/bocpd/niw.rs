@@ -19,7 +19,7 @@
 use crate::error::{Error, Result, check_finite};
 use crate::special::ln_gamma;
 
-use super::model::{ConjugateModel, LANES, Lanes, Simd, detect_simd};
+use super::model::{ConjugateModel, FrameLanes, LANES, Lanes, Simd, detect_simd};
 use super::simd::{self, Vector};
 
 /// Normal-Inverse-Wishart prior `NIW(mean, kappa, dof, scale)` over a d-dimensional mean and
@@ -230,9 +230,6 @@ impl NiwModel {
     }
 }
 
-/// The log-determinant's offset in a slot, in units of d (it follows mean, 1/L_kk and s).
-const LOGDET: usize = 3;
-
 fn slot_len(d: usize) -> usize {
     3 * d + 1 + d * (d + 1) / 2
 }
@@ -250,95 +247,153 @@ impl ConjugateModel for NiwModel {
         &self.prior_slot
     }
 
+    fn frames_per_call(&self) -> usize {
+        // Beyond a third of L1, a block is worth keeping in cache for several frames; below,
+        // it stays there anyway and the chunk's bookkeeping would be the only change.
+        if self.block_len() * std::mem::size_of::<Lanes>() > 16 * 1024 {
+            2 * MAX_FRAMES_PER_PASS
+        } else {
+            1
+        }
+    }
+
     fn predict_and_absorb(
         &mut self,
         block: &mut [Lanes],
-        counts: &[Option<usize>; LANES],
-        fresh: Option<usize>,
-        x: &[f64],
-        out: &mut [f64; LANES],
+        frames: &[FrameLanes],
+        xs: &[f64],
+        out: &mut [[f64; LANES]],
     ) {
         let d = self.prior.dim();
-        let mut kappa = Lanes::splat(self.prior.kappa);
-        for (k, n) in kappa.0.iter_mut().zip(counts) {
-            *k += n.unwrap_or(0) as f64;
-        }
-        let mut old_logdet = block[LOGDET * d];
-        if let Some(lane) = fresh {
-            old_logdet.0[lane] = self.prior_slot[LOGDET * d];
-        }
-        let w = &mut self.scratch;
-        let p = &self.prior_slot;
-        let u = match self.simd {
-            // SAFETY: `simd` comes from `detect_simd`, which checked these features.
-            #[cfg(target_arch = "x86_64")]
-            Simd::Avx512 => unsafe { absorb_avx512(block, w, x, kappa, fresh, p) },
-            #[cfg(target_arch = "x86_64")]
-            Simd::Avx2 => unsafe { absorb_avx2(block, w, x, kappa, fresh, p) },
-            // SAFETY: the portable vector needs no CPU feature.
-            _ => unsafe { absorb_any::<simd::Portable>(block, w, x, kappa, fresh, p) },
-        };
-        for (lane, n) in counts.iter().enumerate() {
-            if let Some(n) = *n {
-                out[lane] = self.log_predictive(n, old_logdet.0[lane], u.0[lane]);
-            }
+        let mut f = 0;
+        while f < frames.len() {
+            let (fr, xs, out) = (&frames[f..], &xs[f * d..], &mut out[f..]);
+            f += match fr.len() {
+                MAX_FRAMES_PER_PASS.. => self.pass::<MAX_FRAMES_PER_PASS>(block, fr, xs, out),
+                2.. => self.pass::<2>(block, fr, xs, out),
+                _ => self.pass::<1>(block, fr, xs, out),
+            };
         }
     }
 }
 
+/// At most this many frames go through a block together (passes of 4, 2 and 1 frames are
+/// compiled): the block's factors are read from memory once for all of them and stay in L1
+/// while the frames pass, one column apart (`run` feeds a series in chunks; `update` one frame
+/// at a time). The frames' residuals take 4 d vectors of L1 (13 KiB at d = 50); 8 frames
+/// measured no faster at d = 50 and would crowd L1 out at larger d.
+pub const MAX_FRAMES_PER_PASS: usize = 4;
+
+impl NiwModel {
+    /// The first `F` of `frames` through one block (see [`absorb`]); returns `F`.
+    fn pass<const F: usize>(
+        &mut self,
+        block: &mut [Lanes],
+        frames: &[FrameLanes],
+        xs: &[f64],
+        out: &mut [[f64; LANES]],
+    ) -> usize {
+        let d = self.prior.dim();
+        let mut kappa = [Lanes::splat(self.prior.kappa); F];
+        let mut fresh = [None; F];
+        for ((k, fr), frame) in kappa.iter_mut().zip(&mut fresh).zip(frames) {
+            for (lane, n) in k.0.iter_mut().zip(&frame.counts) {
+                *lane += n.unwrap_or(0) as f64;
+            }
+            *fr = frame.fresh;
+        }
+        if self.scratch.len() < F * d {
+            self.scratch.resize(F * d, Lanes::ZERO);
+        }
+        let w = &mut self.scratch[..F * d];
+        let xs = &xs[..F * d];
+        let p = &self.prior_slot;
+        let any_fresh = fresh.iter().any(Option::is_some);
+        let (u, old_logdet) = match self.simd {
+            // SAFETY: `simd` comes from `detect_simd`, which checked these features.
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx512 => unsafe {
+                absorb_avx512::<F>(block, w, xs, &kappa, &fresh, any_fresh, p)
+            },
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx2 => unsafe { absorb_avx2::<F>(block, w, xs, &kappa, &fresh, any_fresh, p) },
+            // SAFETY: the portable vector needs no CPU feature.
+            _ => unsafe {
+                absorb_any::<simd::Portable, F>(block, w, xs, &kappa, &fresh, any_fresh, p)
+            },
+        };
+        for (f, frame) in frames[..F].iter().enumerate() {
+            for (lane, n) in frame.counts.iter().enumerate() {
+                if let Some(n) = *n {
+                    out[f][lane] = self.log_predictive(n, old_logdet[f].0[lane], u[f].0[lane]);
+                }
+            }
+        }
+        F
+    }
+}
+
+/// What a pass returns per frame: `u = ln(b_d / b0)` and the log-determinant before the frame.
+type PassOut<const F: usize> = ([Lanes; F], [Lanes; F]);
+
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx2,fma")]
-unsafe fn absorb_avx512(
+unsafe fn absorb_avx512<const F: usize>(
     block: &mut [Lanes],
     w: &mut [Lanes],
-    x: &[f64],
-    kappa: Lanes,
-    fresh: Option<usize>,
+    xs: &[f64],
+    kappa: &[Lanes; F],
+    fresh: &[Option<usize>; F],
+    any_fresh: bool,
     prior: &[f64],
-) -> Lanes {
+) -> PassOut<F> {
     // SAFETY: the caller checked AVX-512F and FMA.
-    unsafe { absorb_any::<simd::Avx512>(block, w, x, kappa, fresh, prior) }
+    unsafe { absorb_any::<simd::Avx512, F>(block, w, xs, kappa, fresh, any_fresh, prior) }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn absorb_avx2(
+unsafe fn absorb_avx2<const F: usize>(
     block: &mut [Lanes],
     w: &mut [Lanes],
-    x: &[f64],
-    kappa: Lanes,
-    fresh: Option<usize>,
+    xs: &[f64],
+    kappa: &[Lanes; F],
+    fresh: &[Option<usize>; F],
+    any_fresh: bool,
     prior: &[f64],
-) -> Lanes {
+) -> PassOut<F> {
     // SAFETY: the caller checked AVX2 and FMA.
-    unsafe { absorb_any::<simd::Avx2>(block, w, x, kappa, fresh, prior) }
+    unsafe { absorb_any::<simd::Avx2, F>(block, w, xs, kappa, fresh, any_fresh, prior) }
 }
 
-/// Picks the kernel with or without the fresh-lane reset, so blocks without one pay nothing.
+/// Picks the kernel with or without fresh-lane resets, so blocks without one pay nothing.
 ///
 /// # Safety
 /// The CPU must support `V`'s instructions.
 #[inline(always)]
-unsafe fn absorb_any<V: Vector>(
+unsafe fn absorb_any<V: Vector, const F: usize>(
     block: &mut [Lanes],
     w: &mut [Lanes],
-    x: &[f64],
-    kappa: Lanes,
-    fresh: Option<usize>,
+    xs: &[f64],
+    kappa: &[Lanes; F],
+    fresh: &[Option<usize>; F],
+    any_fresh: bool,
     prior: &[f64],
-) -> Lanes {
+) -> PassOut<F> {
     unsafe {
-        match fresh {
-            Some(lane) => absorb::<V, true>(block, w, x, kappa, lane, prior),
-            None => absorb::<V, false>(block, w, x, kappa, 0, prior),
+        if any_fresh {
+            absorb::<V, F, true>(block, w, xs, kappa, fresh, prior)
+        } else {
+            absorb::<V, F, false>(block, w, xs, kappa, fresh, prior)
         }
     }
 }
 
-/// Absorbs `x` into every run of a block: mean update, then the fused forward solve and
-/// rank-one Cholesky update `L L^T += w w^T / b0` with `w = x - mean`, `b0 = (kappa+1)/kappa`.
-/// Returns `u = ln(b_d / b0) = ln(1 + |L^-1 w|^2 / b0)` per lane, which is both the predictive's
-/// Mahalanobis term and the log-determinant increment.
+/// Absorbs `F` frames `xs` (row-major), one after another, into every run of a block: per
+/// frame the mean update, then the fused forward solve and rank-one Cholesky update `L L^T +=
+/// w w^T / b0` with `w = x - mean`, `b0 = (kappa+1)/kappa`. Returns per frame `u = ln(b_d /
+/// b0) = ln(1 + |L^-1 w|^2 / b0)`, which is both the predictive's Mahalanobis term and the
+/// log-determinant increment, and the log-determinant before the frame.
 ///
 /// Column k, with `L[:, k] = s_k M[:, k]`: `z_k = w_k / L_kk`, `b_{k+1} = b_k + z_k^2`; `w`
 /// loses `z_k L[:, k] = (z_k s_k) M[:, k]` for the solve, and the new column `t_k (b_k L[:, k] +
@@ -346,21 +401,26 @@ unsafe fn absorb_any<V: Vector>(
 /// 1/sqrt(b_k b_{k+1})`. Only `z` and `b` carry from column to column; each step of that
 /// recurrence serves all `LANES` runs of the block.
 ///
-/// With `FRESH`, lane `fresh` is read as the prior (`prior` is the prior's slot, element by
-/// element) wherever the block is loaded, which restarts that lane inside the same pass.
+/// Frame f's column k needs the column as frame f-1 left it and frame f's residual as columns
+/// 0..k-1 left it, so the frames can pass column by column: each element of `M` is loaded and
+/// stored once for all `F` frames, the frames' residuals (`w`, `F x d`) stay in L1, and the
+/// arithmetic is exactly that of `F` single-frame passes.
+///
+/// With `FRESH`, lane `fresh[f]` is read as the prior (`prior` is the prior's slot, element
+/// by element) wherever frame f loads the block, which restarts that lane inside the pass.
 ///
 /// # Safety
 /// The CPU must support `V`'s instructions.
 #[inline(always)]
-unsafe fn absorb<V: Vector, const FRESH: bool>(
+unsafe fn absorb<V: Vector, const F: usize, const FRESH: bool>(
     block: &mut [Lanes],
     w: &mut [Lanes],
-    x: &[f64],
-    kappa: Lanes,
-    fresh: usize,
+    xs: &[f64],
+    kappa: &[Lanes; F],
+    fresh: &[Option<usize>; F],
     prior: &[f64],
-) -> Lanes {
-    let d = x.len();
+) -> PassOut<F> {
+    let d = xs.len() / F;
     let (mean, rest) = block.split_at_mut(d);
     let (inv_diag, rest) = rest.split_at_mut(d);
     let (scales, rest) = rest.split_at_mut(d);
@@ -369,56 +429,82 @@ unsafe fn absorb<V: Vector, const FRESH: bool>(
     let (p_inv, p_rest) = p_rest.split_at(d);
     let (p_scales, p_rest) = p_rest.split_at(d);
     let (p_logdet, p_packed) = p_rest.split_at(1);
-    // SAFETY (for every `ld`): the caller guarantees V's CPU features.
-    let ld = |v: &Lanes, p: f64| unsafe {
-        let x = V::load(v);
-        if FRESH { x.with_lane(fresh, p) } else { x }
+    // SAFETY (for every `reset`): the caller guarantees V's CPU features.
+    let reset = |v: V, f: usize, p: f64| unsafe {
+        match fresh[f] {
+            Some(lane) if FRESH => v.with_lane(lane, p),
+            _ => v,
+        }
     };
-    if FRESH {
-        logdet[0].0[fresh] = p_logdet[0];
-    }
     unsafe {
         let one = V::splat(1.0);
-        let kappa = V::load(&kappa);
-        let kp1 = kappa.add(one);
-        let inv_kp1 = one.div(kp1);
-        for (((wi, mi), xi), pm) in w.iter_mut().zip(mean.iter_mut()).zip(x).zip(p_mean) {
-            let m = ld(mi, *pm);
-            let r = V::splat(*xi).sub(m);
-            r.store(wi);
-            r.fma(inv_kp1, m).store(mi);
-        }
-        let b0 = kp1.div(kappa);
         let zero = V::splat(0.0);
-        let mut b = b0;
-        let mut off = 0;
-        for k in 0..d {
-            let len = d - k;
-            let col = &mut packed[off..off + len];
-            let p_col = &p_packed[off..off + len];
-            let inv_k = ld(&inv_diag[k], p_inv[k]);
-            let s_k = ld(&scales[k], p_scales[k]);
-            let z = V::load(&w[k]).mul(inv_k);
-            let b1 = z.fma(z, b);
-            let neg_e = zero.sub(z.mul(s_k));
-            let c = b.mul(s_k);
-            for ((mi, wi), pm) in col.iter_mut().zip(w[k..].iter_mut()).zip(p_col) {
-                let mo = ld(mi, *pm);
-                let wo = V::load(wi);
-                neg_e.fma(mo, wo).store(wi);
-                z.fma(wo, c.mul(mo)).store(mi);
+        let mut b0 = [zero; F];
+        for f in 0..F {
+            let kappa = V::load(&kappa[f]);
+            let kp1 = kappa.add(one);
+            let inv_kp1 = one.div(kp1);
+            let x = &xs[f * d..(f + 1) * d];
+            let wf = &mut w[f * d..(f + 1) * d];
+            for (((wi, mi), xi), pm) in wf.iter_mut().zip(mean.iter_mut()).zip(x).zip(p_mean) {
+                let m = reset(V::load(mi), f, *pm);
+                let r = V::splat(*xi).sub(m);
+                r.store(wi);
+                r.fma(inv_kp1, m).store(mi);
             }
-            let t = one.div(b.mul(b1).sqrt());
-            t.store(&mut scales[k]);
-            inv_k.mul(b.mul(t)).store(&mut inv_diag[k]);
-            b = b1;
-            off += len;
+            b0[f] = kp1.div(kappa);
         }
-        let mut ratio = Lanes::ZERO;
-        b.div(b0).store(&mut ratio);
-        let u = ratio.map(f64::ln);
-        logdet[0] = logdet[0] + u;
-        u
+        let mut b = b0;
+        // Frame f works on column `step - f`: frame f's column k waits for frame f-1's column k
+        // (the diagonal and scale it leaves) and for frame f's own column k-1 (the residual),
+        // both finished a step earlier. The frames of one step are independent, so their
+        // serial square roots and divisions overlap instead of queueing one behind another,
+        // and a column stays in L1 while the F frames pass it one step apart.
+        for step in 0..d + F - 1 {
+            for f in 0..F.min(step + 1) {
+                let k = step - f;
+                if k >= d {
+                    continue;
+                }
+                let inv_k = reset(V::load(&inv_diag[k]), f, p_inv[k]);
+                let s_k = reset(V::load(&scales[k]), f, p_scales[k]);
+                let wf = &mut w[f * d + k..(f + 1) * d];
+                let z = V::load(&wf[0]).mul(inv_k);
+                let b1 = z.fma(z, b[f]);
+                let neg_e = zero.sub(z.mul(s_k));
+                let c = b[f].mul(s_k);
+                let t = one.div(b[f].mul(b1).sqrt());
+                let off = k * d - k * k.saturating_sub(1) / 2;
+                let col = &mut packed[off..off + d - k];
+                let p_col = &p_packed[off..off + d - k];
+                for ((mi, wi), pm) in col.iter_mut().zip(wf.iter_mut()).zip(p_col) {
+                    let mo = reset(V::load(mi), f, *pm);
+                    let wo = V::load(wi);
+                    neg_e.fma(mo, wo).store(wi);
+                    z.fma(wo, c.mul(mo)).store(mi);
+                }
+                t.store(&mut scales[k]);
+                inv_k.mul(b[f].mul(t)).store(&mut inv_diag[k]);
+                b[f] = b1;
+            }
+        }
+        let mut u = [Lanes::ZERO; F];
+        let mut before = [Lanes::ZERO; F];
+        let mut ld = logdet[0];
+        for f in 0..F {
+            let mut ratio = Lanes::ZERO;
+            b[f].div(b0[f]).store(&mut ratio);
+            u[f] = ratio.map(f64::ln);
+            if let Some(lane) = fresh[f]
+                && FRESH
+            {
+                ld.0[lane] = p_logdet[0];
+            }
+            before[f] = ld;
+            ld = ld + u[f];
+        }
+        logdet[0] = ld;
+        (u, before)
     }
 }
 
@@ -480,9 +566,17 @@ mod tests {
         let mut kappa = Lanes::splat(0.5);
         kappa.0[3] = 2.5; // lanes are independent: another count in another lane
         // SAFETY: the portable vector needs no CPU feature.
-        let u = unsafe {
-            absorb::<simd::Portable, false>(&mut block, &mut w, &x, kappa, 0, &model.prior_slot)
+        let (u, _) = unsafe {
+            absorb::<simd::Portable, 1, false>(
+                &mut block,
+                &mut w,
+                &x,
+                &[kappa],
+                &[None],
+                &model.prior_slot,
+            )
         };
+        let u = u[0];
         for lane in [0, 3] {
             let k = kappa.0[lane];
             let mut a2 = a.clone();
@@ -514,6 +608,69 @@ mod tests {
             let q = forward_solve_norm2(&mut w2, &inv, &old);
             assert!((u.0[lane] - (q * k / (k + 1.0)).ln_1p()).abs() < 1e-12);
         }
+    }
+
+    /// Frames passed through a block together, with lanes restarting at different frames,
+    /// give bit for bit what one pass per frame gives: `run` and `update` agree exactly.
+    #[test]
+    fn frames_in_one_pass_equal_one_pass_per_frame() {
+        let d = 9;
+        let mut a = vec![0.0; d * d];
+        for i in 0..d {
+            a[i * d + i] = 1.0 + 0.1 * i as f64;
+            if i > 0 {
+                a[i * d + i - 1] = 0.2;
+                a[(i - 1) * d + i] = 0.2;
+            }
+        }
+        let prior = NiwPrior::new(vec![0.1; d], 0.3, d as f64 + 2.0, a).unwrap();
+        let mut joint = NiwModel::new(prior);
+        let mut single = joint.clone();
+        let mut block = vec![Lanes::ZERO; joint.block_len()];
+        for lane in 0..LANES {
+            joint.write_prior(&mut block, lane);
+        }
+        let mut block_single = block.clone();
+        // Seven frames: passes of 4, 2 and 1. Lanes 1, 6 and 2 restart at frames 1, 3 and 5;
+        // lane 4 is idle; the rest hold runs.
+        let n = 7;
+        let xs: Vec<f64> = (0..n * d)
+            .map(|i| ((i * 37 % 11) as f64 - 5.0) * 0.3)
+            .collect();
+        let frames: Vec<FrameLanes> = (0..n)
+            .map(|f| {
+                let mut counts = [None; LANES];
+                for (lane, c) in counts.iter_mut().enumerate() {
+                    *c = match lane {
+                        4 => None,
+                        1 => (f >= 1).then(|| f - 1),
+                        6 => (f >= 3).then(|| f - 3),
+                        2 => Some(if f >= 5 { f - 5 } else { 2 + f }),
+                        _ => Some(lane + f),
+                    };
+                }
+                let fresh = match f {
+                    1 => Some(1),
+                    3 => Some(6),
+                    5 => Some(2),
+                    _ => None,
+                };
+                FrameLanes { counts, fresh }
+            })
+            .collect();
+        let mut out = vec![[0.0; LANES]; n];
+        joint.predict_and_absorb(&mut block, &frames, &xs, &mut out);
+        for (f, frame) in frames.iter().enumerate() {
+            let mut one = [[0.0; LANES]];
+            let x = &xs[f * d..(f + 1) * d];
+            single.predict_and_absorb(&mut block_single, std::slice::from_ref(frame), x, &mut one);
+            for (lane, n) in frame.counts.iter().enumerate() {
+                if n.is_some() {
+                    assert_eq!(out[f][lane].to_bits(), one[0][lane].to_bits(), "frame {f}");
+                }
+            }
+        }
+        assert_eq!(block, block_single);
     }
 
     #[test]

@@ -5,7 +5,7 @@
 use crate::error::{Error, Result, check_finite};
 use crate::special::ln_gamma;
 
-use super::model::{ConjugateModel, LANES, Lanes};
+use super::model::{ConjugateModel, FrameLanes, LANES, Lanes};
 use super::niw::NiwPrior;
 
 /// Per channel j: `precision_j ~ Gamma(alpha, beta_j)`, `mean_j ~ N(mean_j, 1/(kappa precision_j))`.
@@ -160,12 +160,28 @@ impl ConjugateModel for NormalGammaModel {
     fn predict_and_absorb(
         &mut self,
         block: &mut [Lanes],
-        counts: &[Option<usize>; LANES],
-        fresh: Option<usize>,
+        frames: &[FrameLanes],
+        xs: &[f64],
+        out: &mut [[f64; LANES]],
+    ) {
+        let d = self.prior.dim();
+        for ((frame, x), out) in frames.iter().zip(xs.chunks_exact(d)).zip(out) {
+            self.absorb_frame(block, frame, x, out);
+        }
+    }
+}
+
+impl NormalGammaModel {
+    /// One frame of [`ConjugateModel::predict_and_absorb`]: O(d) per lane, nothing to fuse.
+    fn absorb_frame(
+        &mut self,
+        block: &mut [Lanes],
+        frame: &FrameLanes,
         x: &[f64],
         out: &mut [f64; LANES],
     ) {
-        if let Some(lane) = fresh {
+        let counts = &frame.counts;
+        if let Some(lane) = frame.fresh {
             self.write_prior(block, lane);
         }
         let d = self.prior.dim();
