@@ -138,8 +138,9 @@ struct Run {
     start: usize,
     slot: usize,
     log_mass: f64,
-    /// The largest mass since the run was confirmed (0 before).
-    peak: f64,
+    /// The log of the largest mass since the run was confirmed (-inf before): kept in logs so
+    /// that a step needs no exponential per run.
+    log_peak: f64,
 }
 
 /// Bayesian online changepoint detector over a conjugate model.
@@ -367,6 +368,9 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
     /// With many blocks in use, a whole chunk: one more block is then a small share.
     fn chunk_frames(&self) -> usize {
         let most = self.model.frames_per_call().clamp(1, CHUNK);
+        if most == 1 {
+            return 1;
+        }
         let active = self.block_runs.iter().filter(|&&n| n > 0).count();
         if active >= 4 {
             return most;
@@ -383,7 +387,7 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
                 start: 0,
                 slot: birth,
                 log_mass: 0.0,
-                peak: 0.0,
+                log_peak: f64::NEG_INFINITY,
             });
             self.t = 1;
             return;
@@ -410,7 +414,7 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
                 start: t,
                 slot: birth,
                 log_mass: new_log_mass,
-                peak: 0.0,
+                log_peak: f64::NEG_INFINITY,
             });
         } else {
             self.free_slot(birth);
@@ -434,8 +438,23 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
             masses.clear();
             masses.extend(self.runs.iter().map(|r| r.log_mass));
             masses.push(*new_log_mass);
-            let (_, kth, _) = masses.select_nth_unstable_by(cap - 1, |a, b| b.total_cmp(a));
-            cap_floor = *kth;
+            cap_floor = if masses.len() == cap + 1 {
+                // One over the cap (every step once the cap is reached): the cap-th largest is
+                // the second smallest, found in one pass.
+                let (mut lowest, mut second) = (f64::INFINITY, f64::INFINITY);
+                for &m in masses.iter() {
+                    if m.total_cmp(&lowest).is_lt() {
+                        second = lowest;
+                        lowest = m;
+                    } else if m.total_cmp(&second).is_lt() {
+                        second = m;
+                    }
+                }
+                second
+            } else {
+                let (_, kth, _) = masses.select_nth_unstable_by(cap - 1, |a, b| b.total_cmp(a));
+                *kth
+            };
         }
         let mass_floor = if self.options.prune_below > 0.0 {
             self.options.prune_below.ln().min(best)
@@ -472,7 +491,7 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
                 self.block_runs[run.slot / LANES] -= 1;
                 self.free_slots.push(Reverse(run.slot));
                 if self.record_retired {
-                    self.retired.push((run.start, run.peak));
+                    self.retired.push((run.start, run.log_peak.exp()));
                 }
             }
         }
@@ -498,22 +517,26 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
         let min_sep = self.options.min_separation;
         let mut map: Option<&Run> = None;
         let mut winner: Option<(usize, f64)> = None;
+        // Masses compared in logs: ln is monotone, and the threshold's log is taken once.
+        let log_threshold = match self.options.rule {
+            DecisionRule::Threshold(p) => Some(p.ln()),
+            DecisionRule::MapRunLength => None,
+        };
         for run in self.runs.iter_mut() {
-            let mass = run.log_mass.exp();
             let confirmed = now - run.start >= lag;
             if confirmed {
-                run.peak = run.peak.max(mass);
+                run.log_peak = run.log_peak.max(run.log_mass);
             }
             if map.is_none_or(|m| run.log_mass > m.log_mass) {
                 map = Some(run);
             }
             let eligible = confirmed && run.start > last && run.start - last >= min_sep;
-            if let DecisionRule::Threshold(p) = self.options.rule
+            if let Some(log_p) = log_threshold
                 && eligible
-                && mass >= p
-                && winner.is_none_or(|(_, w)| mass > w)
+                && run.log_mass >= log_p
+                && winner.is_none_or(|(_, w)| run.log_mass > w)
             {
-                winner = Some((run.start, mass));
+                winner = Some((run.start, run.log_mass));
             }
         }
         let map = *map.expect("at least one run after a step");
@@ -523,7 +546,7 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
             && map.start > last
             && map.start - last >= min_sep
         {
-            winner = Some((map.start, map.log_mass.exp()));
+            winner = Some((map.start, map.log_mass));
         }
         let changepoint = winner.map(|(s, _)| s);
         if let Some(s) = changepoint {
@@ -585,7 +608,7 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
         let now = rows - 1;
         for run in &self.runs {
             probability[run.start] = if now - run.start >= self.options.lag {
-                run.peak
+                run.log_peak.exp()
             } else {
                 run.log_mass.exp()
             };
