@@ -4,7 +4,8 @@
     python benches/bench_bocpd.py            # the full table (a few minutes)
     python benches/bench_bocpd.py --quick    # a smoke run
 
-Samples/s are wall-clock over the whole series through each package's Python API, one thread.
+Samples/s are wall-clock over the whole series through each package's Python API, one thread,
+the best of three runs (this machine's speed varies between runs).
 GFLOP/s counts the arithmetic of the rank-one kernel actually run (run-length updates times
 ~2.5 d^2 + 13 d flops) against a peak you pass with --peak-gflops (default 55, the figure quoted
 for one core of this machine's kind).
@@ -33,13 +34,18 @@ def flops_per_update(d: int) -> float:
     return 2.5 * d * d + 13 * d
 
 
+REPEATS = 3
+
+
 def time_manigraph(x: np.ndarray, prior: mg.NiwPrior, **kwargs) -> tuple[float, float, int]:
     det = mg.Bocpd(prior, **kwargs)
     det.run(x[: min(200, len(x))])  # warm-up: page in, build the constant table
-    t0 = time.perf_counter()
-    seg = det.run(x)
-    dt = time.perf_counter() - t0
-    return len(x) / dt, seg.mean_run_lengths, len(seg.changepoints)
+    best = float("inf")
+    for _ in range(REPEATS):
+        t0 = time.perf_counter()
+        seg = det.run(x)
+        best = min(best, time.perf_counter() - t0)
+    return len(x) / best, seg.mean_run_lengths, len(seg.changepoints)
 
 
 def time_changepoint(x: np.ndarray, prior: mg.NiwPrior) -> float | None:
@@ -49,11 +55,14 @@ def time_changepoint(x: np.ndarray, prior: mg.NiwPrior) -> float | None:
         return None
     d = x.shape[1]
     p = cp.Prior.normal_inv_wishart(prior.mean, prior.kappa, int(prior.dof), prior.scale)
-    det = cp.Bocpd(p, 250.0)
-    t0 = time.perf_counter()
-    for row in x:
-        det.step(row if d > 1 else row)
-    return len(x) / (time.perf_counter() - t0)
+    best = float("inf")
+    for _ in range(REPEATS):
+        det = cp.Bocpd(p, 250.0)
+        t0 = time.perf_counter()
+        for row in x:
+            det.step(row if d > 1 else row)
+        best = min(best, time.perf_counter() - t0)
+    return len(x) / best
 
 
 def main() -> None:
