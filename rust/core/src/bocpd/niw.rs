@@ -402,9 +402,10 @@ unsafe fn absorb_any<V: Vector, const F: usize>(
 /// recurrence serves all `LANES` runs of the block.
 ///
 /// Frame f's column k needs the column as frame f-1 left it and frame f's residual as columns
-/// 0..k-1 left it, so the frames can pass column by column: each element of `M` is loaded and
-/// stored once for all `F` frames, the frames' residuals (`w`, `F x d`) stay in L1, and the
-/// arithmetic is exactly that of `F` single-frame passes.
+/// 0..k-1 left it, so the frames pass as a wavefront, each one column behind the one before: a
+/// column is fetched from memory once for all `F` frames and stays in L1 while they pass it,
+/// the frames' residuals (`w`, `F x d`) stay in L1 too, and the arithmetic is exactly that of
+/// `F` single-frame passes.
 ///
 /// With `FRESH`, lane `fresh[f]` is read as the prior (`prior` is the prior's slot, element
 /// by element) wherever frame f loads the block, which restarts that lane inside the pass.
