@@ -611,10 +611,9 @@ mod tests {
         }
     }
 
-    /// Frames passed through a block together, with lanes restarting at different frames,
-    /// give bit for bit what one pass per frame gives: `run` and `update` agree exactly.
-    #[test]
-    fn frames_in_one_pass_equal_one_pass_per_frame() {
+    /// A prior with correlated channels, and seven frames (passes of 4, 2 and 1) in which
+    /// lanes 1, 6 and 2 restart at frames 1, 3 and 5, lane 4 is idle and the rest hold runs.
+    fn seven_frames() -> (NiwPrior, Vec<f64>, Vec<FrameLanes>) {
         let d = 9;
         let mut a = vec![0.0; d * d];
         for i in 0..d {
@@ -625,15 +624,6 @@ mod tests {
             }
         }
         let prior = NiwPrior::new(vec![0.1; d], 0.3, d as f64 + 2.0, a).unwrap();
-        let mut joint = NiwModel::new(prior);
-        let mut single = joint.clone();
-        let mut block = vec![Lanes::ZERO; joint.block_len()];
-        for lane in 0..LANES {
-            joint.write_prior(&mut block, lane);
-        }
-        let mut block_single = block.clone();
-        // Seven frames: passes of 4, 2 and 1. Lanes 1, 6 and 2 restart at frames 1, 3 and 5;
-        // lane 4 is idle; the rest hold runs.
         let n = 7;
         let xs: Vec<f64> = (0..n * d)
             .map(|i| ((i * 37 % 11) as f64 - 5.0) * 0.3)
@@ -659,7 +649,28 @@ mod tests {
                 FrameLanes { counts, fresh }
             })
             .collect();
-        let mut out = vec![[0.0; LANES]; n];
+        (prior, xs, frames)
+    }
+
+    fn prior_block(model: &NiwModel) -> Vec<Lanes> {
+        let mut block = vec![Lanes::ZERO; model.block_len()];
+        for lane in 0..LANES {
+            model.write_prior(&mut block, lane);
+        }
+        block
+    }
+
+    /// Frames passed through a block together, with lanes restarting at different frames,
+    /// give bit for bit what one pass per frame gives: `run` and `update` agree exactly.
+    #[test]
+    fn frames_in_one_pass_equal_one_pass_per_frame() {
+        let (prior, xs, frames) = seven_frames();
+        let d = prior.dim();
+        let mut joint = NiwModel::new(prior);
+        let mut single = joint.clone();
+        let mut block = prior_block(&joint);
+        let mut block_single = block.clone();
+        let mut out = vec![[0.0; LANES]; frames.len()];
         joint.predict_and_absorb(&mut block, &frames, &xs, &mut out);
         for (f, frame) in frames.iter().enumerate() {
             let mut one = [[0.0; LANES]];
@@ -672,6 +683,54 @@ mod tests {
             }
         }
         assert_eq!(block, block_single);
+    }
+
+    /// Every kernel this CPU can run gives the same predictives and statistics: AVX-512 and
+    /// AVX2 bit for bit (the same fused operations), the portable one (no FMA) to rounding.
+    /// The kernel picked at run time is the best one, so the others are only run here.
+    #[test]
+    fn every_instruction_set_agrees() {
+        let (prior, xs, frames) = seven_frames();
+        let best = detect_simd();
+        let mut runs = Vec::new();
+        for simd in [Simd::Avx512, Simd::Avx2, Simd::Portable] {
+            let available = match simd {
+                Simd::Avx512 => best == Simd::Avx512,
+                Simd::Avx2 => best != Simd::Portable,
+                Simd::Portable => true,
+            };
+            if !available {
+                continue;
+            }
+            let mut model = NiwModel::new(prior.clone());
+            model.simd = simd;
+            let mut block = prior_block(&model);
+            let mut out = vec![[0.0; LANES]; frames.len()];
+            model.predict_and_absorb(&mut block, &frames, &xs, &mut out);
+            runs.push((simd, out, block));
+        }
+        let (_, out0, block0) = &runs[0];
+        for (simd, out, block) in &runs[1..] {
+            for (f, frame) in frames.iter().enumerate() {
+                for (lane, n) in frame.counts.iter().enumerate() {
+                    if n.is_none() {
+                        continue;
+                    }
+                    let (a, b) = (out0[f][lane], out[f][lane]);
+                    if *simd == Simd::Portable {
+                        assert!(
+                            (a - b).abs() <= 1e-10 * a.abs().max(1.0),
+                            "{simd:?} {f} {lane}"
+                        );
+                    } else {
+                        assert_eq!(a.to_bits(), b.to_bits(), "{simd:?} frame {f} lane {lane}");
+                    }
+                }
+            }
+            if *simd != Simd::Portable {
+                assert_eq!(block0, block, "{simd:?}");
+            }
+        }
     }
 
     #[test]

@@ -633,6 +633,42 @@ mod tests {
         assert_eq!(r.affinity.len(), n * n);
     }
 
+    /// The AVX2 builds of the distance and affinity loops give the portable build's bits (no
+    /// fused operations), so a result does not depend on the CPU it ran on.
+    #[test]
+    fn vector_builds_equal_the_portable_build() {
+        let (pts, _) = blobs(&[[0.0, 0.0], [4.0, 1.0], [1.0, 5.0]], 40, 0.7, 3);
+        let n = pts.len() / 2;
+        let d2 = squared_distances_any(&pts, 2);
+        let mut aff = d2.clone();
+        to_affinities_any(&mut aff, n, -0.5 / 0.8);
+        #[cfg(target_arch = "x86_64")]
+        if crate::cpu::has_avx2_fma() {
+            // SAFETY: the CPU has AVX2 and FMA.
+            let d2_avx = unsafe { squared_distances_avx2(&pts, 2) };
+            let mut aff_avx = d2_avx.clone();
+            // SAFETY: as above.
+            unsafe { to_affinities_avx2(&mut aff_avx, n, -0.5 / 0.8) };
+            assert!(
+                d2.iter()
+                    .zip(&d2_avx)
+                    .all(|(a, b)| a.to_bits() == b.to_bits())
+            );
+            assert!(
+                aff.iter()
+                    .zip(&aff_avx)
+                    .all(|(a, b)| a.to_bits() == b.to_bits())
+            );
+        }
+        // And the exponential is the exponential.
+        for (a, v) in aff.iter().zip(&d2).take(n).skip(1) {
+            assert!(
+                (a - (-0.5 / 0.8 * v).exp()).abs() <= 1e-15 * a.max(1e-300),
+                "{a}"
+            );
+        }
+    }
+
     #[test]
     fn degenerate_inputs_are_errors_or_one_cluster() {
         let same = vec![1.0; 10];
