@@ -23,9 +23,9 @@ const BREAKDOWN: f64 = 1e-10;
 const SETTLED: f64 = 1e-3;
 
 /// Ritz pairs of the `m` largest eigenvalues of a symmetric n x n matrix, given as `apply`
-/// (a block of vectors to the matrix times it), descending, once every
-/// residual is at most `tol`; None when they do not converge within `MAX_BLOCKS` blocks (or
-/// the matrix is too small for the method to pay).
+/// (a block of vectors to the matrix times it), descending, once every residual is at most
+/// `tol`; None when they do not converge within `MAX_BLOCKS` blocks (or the matrix is too
+/// small for the method to pay).
 pub fn top_eigenpairs(
     mut apply: impl FnMut(MatRef<f64>) -> Mat<f64>,
     n: usize,
