@@ -361,6 +361,18 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
         self.log_predictive = predictives;
     }
 
+    /// Absorbs a whole row-major series, chunk by chunk (see [`Self::chunk_frames`]),
+    /// calling `after_frame` after every frame.
+    fn absorb_series(&mut self, data: &[f64], mut after_frame: impl FnMut(&mut Self)) {
+        let d = self.model.dim();
+        let mut rest = data;
+        while !rest.is_empty() {
+            let (chunk, tail) = rest.split_at(self.chunk_frames().min(rest.len() / d) * d);
+            rest = tail;
+            self.absorb(chunk, &mut after_frame);
+        }
+    }
+
     /// Frames to absorb in one go, at most what the model asks for (see
     /// `ConjugateModel::frames_per_call`). Each of a chunk's run-start hypotheses takes a lane from
     /// the start, so while few blocks are in use the chunk is as long as their free lanes
@@ -584,26 +596,20 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
         let rows = self.check_series(data)?;
         clear_upper_vector_state();
         self.reset();
-        let d = self.model.dim();
         let mut probability = vec![0.0; rows];
         let mut map_run_length = Vec::with_capacity(rows);
         let mut changepoints = Vec::new();
         let mut kept = 0usize;
         self.record_retired = true;
-        let mut rest = data;
-        while !rest.is_empty() {
-            let (chunk, tail) = rest.split_at(self.chunk_frames().min(rest.len() / d) * d);
-            rest = tail;
-            self.absorb(chunk, |det| {
-                kept += det.runs.len();
-                let step = det.readout();
-                map_run_length.push(step.map_run_length);
-                changepoints.extend(step.changepoint);
-                for (start, peak) in det.retired.drain(..) {
-                    probability[start] = peak;
-                }
-            });
-        }
+        self.absorb_series(data, |det| {
+            kept += det.runs.len();
+            let step = det.readout();
+            map_run_length.push(step.map_run_length);
+            changepoints.extend(step.changepoint);
+            for (start, peak) in det.retired.drain(..) {
+                probability[start] = peak;
+            }
+        });
         self.record_retired = false;
         let now = rows - 1;
         for run in &self.runs {
@@ -632,20 +638,14 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
             ..self.options.clone()
         };
         let mut exact = Bocpd::new(self.model.clone(), options)?;
-        let d = self.model.dim();
         let mut post = vec![0.0; rows * rows];
-        let mut rest = data;
-        while !rest.is_empty() {
-            let (chunk, tail) = rest.split_at(exact.chunk_frames().min(rest.len() / d) * d);
-            rest = tail;
-            exact.absorb(chunk, |det| {
-                let t = det.t - 1;
-                let row = &mut post[t * rows..(t + 1) * rows];
-                for run in &det.runs {
-                    row[t - run.start] = run.log_mass.exp();
-                }
-            });
-        }
+        exact.absorb_series(data, |det| {
+            let t = det.t - 1;
+            let row = &mut post[t * rows..(t + 1) * rows];
+            for run in &det.runs {
+                row[t - run.start] = run.log_mass.exp();
+            }
+        });
         Ok(post)
     }
 }

@@ -164,7 +164,8 @@ pub struct NiwModel {
     prior_slot: Vec<f64>,
     /// `log_const[n]`: the part of the log predictive that depends only on the run's count n.
     log_const: Vec<f64>,
-    /// The residuals `x - mean` of a block's runs, then their partial forward solves.
+    /// Per frame of a pass (`F x d`), the residuals `x - mean` of a block's runs, then their
+    /// partial forward solves.
     scratch: Vec<Lanes>,
     simd: Simd,
 }
