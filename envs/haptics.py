@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from manigraph._core import NonFiniteError, ShapeError
+from manigraph._core import HapticReadout, NonFiniteError, ShapeError
 from manigraph.envs.hand import (
     ELECTRODE_GRID,
     ELECTRODES,
@@ -84,78 +84,52 @@ def electrode_baselines(seed: int = 7) -> np.ndarray:
     return np.random.default_rng(seed).uniform(2000.0, 3000.0, size=(len(FINGERS), 19))
 
 
-class HapticModel:
-    """Turns sub-step sensor histories into frame values; holds the filter and tare state.
-    The noise comes in as standard normals (``z``): the simulation draws a frame's at once."""
+def haptic_readout(
+    noise: NoiseModel, slots: np.ndarray, cursor: int, tcp_pos: int, tcp_quat: int
+) -> HapticReadout:
+    """The per-frame read-out of this model (in manigraph's Rust core: numpy's per-call cost on
+    arrays this small was ~50 us a frame), for a scene whose sensor samples lie in MuJoCo's
+    history buffer at ``slots`` (22 x 81 indices: physical ring slot by block column: wrist
+    force 3, torque 3, pad deflections 3 per finger, touch regions 19 per finger,
+    accelerometers 3 per finger) with the rings' shared cursor at ``cursor``, and whose tcp
+    position and quaternion are at ``tcp_pos`` and ``tcp_quat`` in ``sensordata``.
 
-    def __init__(self, noise: NoiseModel) -> None:
-        self.noise = noise
-        self.spread = electrode_spread_matrix()
-        dirs = electrode_directions()
-        # Shear pushes the skin toward electrodes whose tangential direction matches it.
-        self.shear_dirs = np.stack([dirs[e][:2] for e in ELECTRODES])  # (19, 2)
-        self.baselines = electrode_baselines()
-        pac = PAC_DIRECTION / np.linalg.norm(PAC_DIRECTION)
-        self.pac = pac
-        rc = 1.0 / (2.0 * np.pi * PAC_HIGHPASS_HZ)
-        dt = 1.0 / (FRAME_HZ * SUBSTEPS)
-        self.alpha = a = rc / (rc + dt)
-        # The first-order high-pass y[k] = a (y[k-1] + x[k] - x[k-1]) over one frame, in closed
-        # form: y = a^(k+1) y[-1] + sum_j a^(k-j+1) (x[j] - x[j-1]), one matrix product.
-        k = np.arange(SUBSTEPS)
-        self.hp_matrix = np.tril(a ** (k[:, None] - k[None, :] + 1.0))
-        self.hp_decay = a ** (k + 1.0)
-        self.ft_sd = np.array([self.noise.force] * 3 + [self.noise.torque] * 3)
-        self.v1 = [ELECTRODES.index(e) for e in V1_SOURCES]
-        self.v2 = [ELECTRODES.index(e) for e in V2_SOURCES]
-        self.reset()
-
-    def reset(self) -> None:
-        self.tare = np.zeros(6)
-        self.hp_prev_in = None
-        self.hp_prev_out = np.zeros(len(FINGERS))
-
-    def set_tare(self, ft_mean: np.ndarray) -> None:
-        self.tare = ft_mean.copy()
-
-    def wrist(self, ft_mean: np.ndarray, z: np.ndarray) -> np.ndarray:
-        """The frame's mean force and torque (6,) -> tared, with the noise of the standard
-        normals ``z`` (6,)."""
-        return ft_mean - self.tare + self.ft_sd * z
-
-    def electrodes(self, touch: np.ndarray, pad: np.ndarray, z: np.ndarray) -> np.ndarray:
-        """(3, 19) region forces (frame means) and (3, 3) pad deflection -> (3, 19) counts;
-        ``z`` (3, 19): the noise's standard normals."""
-        pressure = touch @ self.spread.T  # (3, 19)
-        sat = ELECTRODE_SATURATION * (
-            1.0 - np.exp(-ELECTRODE_GAIN * pressure / ELECTRODE_SATURATION)
-        )
-        load = touch.sum(axis=1, keepdims=True)  # shear only shows where the skin is loaded
-        shear = pad @ self.shear_dirs.T  # (3, 19): deflection along each electrode's direction
-        stretch = SHEAR_GAIN * shear * np.tanh(load)
-        counts = self.baselines + sat + stretch
-        return counts + self.noise.electrodes * z
-
-    def vibration(self, accel: np.ndarray, z: np.ndarray) -> np.ndarray:
-        """(22, 3, 3) accelerations in the pad frames -> (3, 22) high-passed PAC samples;
-        ``z`` (3, 22): the noise's standard normals."""
-        x = accel @ self.pac  # (22, 3)
-        prev_in = x[0] if self.hp_prev_in is None else self.hp_prev_in
-        dx = np.empty_like(x)
-        dx[0] = x[0] - prev_in
-        np.subtract(x[1:], x[:-1], out=dx[1:])
-        out = self.hp_matrix @ dx + self.hp_decay[:, None] * self.hp_prev_out[None, :]
-        self.hp_prev_in, self.hp_prev_out = x[-1], out[-1]
-        return out.T + self.noise.vibration * z
-
-    def with_virtual(self, electrodes: np.ndarray) -> np.ndarray:
-        """(3, 19) -> (3, 21): E1..E19, V1, V2."""
-        out = np.empty((electrodes.shape[0], electrodes.shape[1] + 2))
-        out[:, :-2] = electrodes
-        # add.reduce / n is what mean computes, without its per-call bookkeeping
-        out[:, -2] = np.add.reduce(electrodes[:, self.v1], axis=1) / len(self.v1)
-        out[:, -1] = np.add.reduce(electrodes[:, self.v2], axis=1) / len(self.v2)
-        return out
+    Per frame and finger, with the sub-step means of the touch forces ``t`` (19) and pad
+    deflection ``s`` (shear 1, shear 2): pressure ``p = spread @ t``; counts ``baseline +
+    SAT (1 - exp(-GAIN p / SAT)) + SHEAR_GAIN (shear_dirs @ s) tanh(sum t)`` plus noise, and V1,
+    V2 the means of :data:`V1_SOURCES`, :data:`V2_SOURCES`. PAC: the accelerometer along
+    :data:`PAC_DIRECTION`, high-passed ``y[k] = a (y[k-1] + x[k] - x[k-1])`` sample by sample
+    across frames (restarted at rest by a tare). ``read`` takes the frame's
+    ``HapticReadout.NOISE_DRAWS`` standard normals (wrist 6, electrodes 57, vibration 66, tcp
+    position 3, angles 3); ``tare`` zeroes the wrist on the present frame."""
+    dirs = electrode_directions()
+    rc = 1.0 / (2.0 * np.pi * PAC_HIGHPASS_HZ)
+    dt = 1.0 / (FRAME_HZ * SUBSTEPS)
+    return HapticReadout(
+        spread=electrode_spread_matrix(),
+        # shear pushes the skin toward electrodes whose tangential direction matches it
+        shear_dirs=np.stack([dirs[e][:2] for e in ELECTRODES]),
+        baselines=electrode_baselines(),
+        gain=ELECTRODE_GAIN,
+        saturation=ELECTRODE_SATURATION,
+        shear_gain=SHEAR_GAIN,
+        pac=PAC_DIRECTION / np.linalg.norm(PAC_DIRECTION),
+        highpass=rc / (rc + dt),
+        v1=[ELECTRODES.index(e) for e in V1_SOURCES],
+        v2=[ELECTRODES.index(e) for e in V2_SOURCES],
+        noise=[
+            noise.force,
+            noise.torque,
+            noise.electrodes,
+            noise.vibration,
+            noise.position,
+            noise.angle,
+        ],
+        slots=slots,
+        cursor=cursor,
+        tcp_pos=tcp_pos,
+        tcp_quat=tcp_quat,
+    )
 
 
 def electrode_array(electrodes: np.ndarray) -> np.ndarray:

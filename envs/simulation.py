@@ -2,9 +2,9 @@
 
 :class:`Simulation` owns the model and data, applies the force-position command of a frame, runs
 the frame's sub-steps in one ``mj_step`` call and reads every multi-rate sensor from MuJoCo's
-history buffers with one numpy gather (no Python per sub-step). What a real robot could measure
-comes back as a :class:`Frame`; simulator ground truth (object pose, contacts) is kept apart in
-:meth:`Simulation.ground_truth`, for evaluation only.
+history buffers in one call of the Rust read-out (no Python per sub-step). What a real robot
+could measure comes back as a :class:`Frame`; simulator ground truth (object pose, contacts) is
+kept apart (:meth:`Simulation.body_pose`, :meth:`Simulation.in_contact`), for evaluation only.
 """
 
 from __future__ import annotations
@@ -15,8 +15,9 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from manigraph._core import HapticReadout
 from manigraph.envs.hand import BASE_JOINTS, ELECTRODES, FINGERS
-from manigraph.envs.haptics import SUBSTEPS, HapticModel, NoiseModel
+from manigraph.envs.haptics import SUBSTEPS, NoiseModel, haptic_readout
 
 
 @dataclass
@@ -39,11 +40,6 @@ def quat_to_euler(q: np.ndarray) -> np.ndarray:
     return np.array([roll, pitch, yaw])
 
 
-#: Standard normals a frame's sensor noise draws: wrist 6, electrodes 3 x 19, vibration 3 x 22,
-#: tcp position 3 and angles 3.
-_NOISE_DRAWS = 6 + len(FINGERS) * len(ELECTRODES) + len(FINGERS) * SUBSTEPS + 6
-
-
 class Simulation:
     """A compiled scene plus its sensor read-out."""
 
@@ -56,7 +52,6 @@ class Simulation:
             raise ValueError("the scene's timestep must be 1/2200 s (22 sub-steps per 10 ms frame)")
         self.noise = noise if noise is not None else NoiseModel()
         self.rng = np.random.default_rng(seed)
-        self.haptics = HapticModel(self.noise)
         self._render_size = render_size
         self._renderer = None
         m = self.model
@@ -65,9 +60,14 @@ class Simulation:
         self.base_act = np.array([m.actuator(j).id for j in BASE_JOINTS])
         self.finger_act = np.array([m.actuator(f).id for f in FINGERS])
         self.finger_qadr = np.array([m.jnt_qposadr[m.joint(f"{f}_close").id] for f in FINGERS])
-        self._tcp_pos = m.sensor("tcp_pos").adr[0]
-        self._tcp_quat = m.sensor("tcp_quat").adr[0]
-        self._build_history_index()
+        self.haptics = haptic_readout(
+            self.noise,
+            self._history_slots(),
+            # the cursor sits after the first sensor's history header
+            cursor=self._values_block("wrist_force")[0] + 1,
+            tcp_pos=int(m.sensor("tcp_pos").adr[0]),
+            tcp_quat=int(m.sensor("tcp_quat").adr[0]),
+        )
         self.frame_index = 0
         self._pairs_frame, self._pairs = -1, []
         self._body_ids: dict[str, int] = {}
@@ -80,49 +80,23 @@ class Simulation:
             raise ValueError(f"sensor {name} must keep {SUBSTEPS} samples of history")
         return int(m.sensor_historyadr[sid]), int(m.sensor_dim[sid])
 
-    def _build_history_index(self) -> None:
-        """Flat gather indices into ``data.history``, sample-major in ring order (resolved per
-        frame from the ring cursor, which is the same for every sensor): one (22, 81) block,
-        the columns averaged over the frame first (force 3, torque 3, pad 9, touch 57), then
-        the accelerometers (9), read per sample."""
-        groups: dict[str, list[str]] = {
-            "force": ["wrist_force"],
-            "torque": ["wrist_torque"],
-            "pad": [f"{f}_pad_{j}" for f in FINGERS for j in ("n", "s1", "s2")],
-            "touch": [f"{f}_{e}" for f in FINGERS for e in ELECTRODES],
-            "accel": [f"{f}_accel" for f in FINGERS],
-        }
-        blocks, self._cols, first, start = [], {}, None, 0
-        for key, names in groups.items():
-            cols = []
-            for name in names:
-                adr, dim = self._values_block(name)
-                if first is None:
-                    first = adr
-                values = adr + 2 + SUBSTEPS
-                # index [k, j] = value j of the k-th physical slot
-                cols.append(values + np.arange(SUBSTEPS)[:, None] * dim + np.arange(dim)[None, :])
-            block = np.concatenate(cols, axis=1)
-            self._cols[key] = slice(start, start + block.shape[1])
-            start += block.shape[1]
-            blocks.append(block)
-        self._slots = np.concatenate(blocks, axis=1)  # (22, 81) physical slots
-        self._n_mean = self._cols["touch"].stop  # the averaged columns come first
-        self._cursor_adr = first + 1
-        self._order_cursor = None
-
-    def _gather(self) -> dict[str, np.ndarray]:
-        """The frame's sensor samples by group, (22, dim) each, oldest sample first."""
-        h = self._gather_block()
-        return {k: h[:, c] for k, c in self._cols.items()}
-
-    def _gather_block(self) -> np.ndarray:
-        cursor = int(self.data.history[self._cursor_adr])
-        if cursor != self._order_cursor:
-            order = (cursor + 1 + np.arange(SUBSTEPS)) % SUBSTEPS
-            self._ordered = self._slots[order]
-            self._order_cursor = cursor
-        return self.data.history[self._ordered]
+    def _history_slots(self) -> np.ndarray:
+        """(22, 81) indices into ``data.history``: per physical ring slot, the frame's block
+        columns (force 3, torque 3, pad 9, touch 57, accelerometers 9); the read-out orders
+        the slots from the rings' shared cursor."""
+        groups = (
+            ["wrist_force", "wrist_torque"]
+            + [f"{f}_pad_{j}" for f in FINGERS for j in ("n", "s1", "s2")]
+            + [f"{f}_{e}" for f in FINGERS for e in ELECTRODES]
+            + [f"{f}_accel" for f in FINGERS]
+        )
+        cols = []
+        for name in groups:
+            adr, dim = self._values_block(name)
+            values = adr + 2 + SUBSTEPS
+            # index [k, j] = value j of the k-th physical slot
+            cols.append(values + np.arange(SUBSTEPS)[:, None] * dim + np.arange(dim)[None, :])
+        return np.concatenate(cols, axis=1)
 
     # -- control --------------------------------------------------------------------------------
     def command(self, pose_target: np.ndarray, grip: np.ndarray) -> None:
@@ -140,34 +114,16 @@ class Simulation:
         return self.read()
 
     def read(self) -> Frame:
-        block = self._gather_block()
-        # Column means over the sub-steps (the same sums, row by row, as ndarray.mean).
-        mean = np.add.reduce(block[:, : self._n_mean], axis=0) / SUBSTEPS
-        c, hm, n, fingers = self._cols, self.haptics, self.noise, len(FINGERS)
-        # All of the frame's noise in one draw, in the order the sensors were once drawn one
-        # by one (wrist 6, electrodes 57, vibration 66, position 3, angle 3): the same values.
-        z = self.rng.standard_normal(_NOISE_DRAWS)
-        ft = hm.wrist(mean[: c["torque"].stop], z[:6])
-        touch = mean[c["touch"]].reshape(fingers, len(ELECTRODES))
-        pad = mean[c["pad"]].reshape(fingers, 3)[:, 1:]  # shear deflections
-        e = 6 + fingers * len(ELECTRODES)
-        electrodes = hm.with_virtual(hm.electrodes(touch, pad, z[6:e].reshape(touch.shape)))
-        accel = block[:, c["accel"]].reshape(SUBSTEPS, fingers, 3)
-        v = e + fingers * SUBSTEPS
-        vibration = hm.vibration(accel, z[e:v].reshape(fingers, SUBSTEPS))
-        sd = self.data.sensordata
-        pose = np.empty(6)
-        pose[:3] = sd[self._tcp_pos : self._tcp_pos + 3] + n.position * z[v : v + 3]
-        pose[3:] = quat_to_euler(sd[self._tcp_quat : self._tcp_quat + 4]) + n.angle * z[v + 3 :]
-        return Frame(pose, ft, electrodes, vibration, self.data.qpos[self.finger_qadr].copy())
+        z = self.rng.standard_normal(HapticReadout.NOISE_DRAWS)
+        d = self.data
+        pose, ft, electrodes, vibration = self.haptics.read(d.history, d.sensordata, z)
+        return Frame(pose, ft, electrodes, vibration, d.qpos[self.finger_qadr].copy())
 
     def settle(self, frames: int) -> Frame:
         """Holds the current command for ``frames`` frames, then tares the wrist F/T sensor."""
         for _ in range(frames):
             self.step()
-        g = self._gather()
-        self.haptics.set_tare(np.concatenate([g["force"].mean(axis=0), g["torque"].mean(axis=0)]))
-        self.haptics.hp_prev_in = None
+        self.haptics.tare(self.data.history)
         return self.read()
 
     # -- ground truth (evaluation only) ---------------------------------------------------------

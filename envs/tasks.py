@@ -175,7 +175,8 @@ class GraspTask(Task):
         self.cyl = sim.geoms_of("object")
         self.table = {sim.model.geom("table").id}
         self.pads = [{sim.model.geom(f"{f}_tip").id} for f in ("thumb", "finger1", "finger2")]
-        self.start_xy = sim.data.body("object").xpos[:2].copy()
+        self.cylinder = sim.model.body("object").id  # looked up once: track runs every frame
+        self.start_xy = sim.data.xpos[self.cylinder][:2].copy()
 
     def demonstration(self, sim, scene, rng):
         # The teacher sees where the cylinder is.
@@ -214,13 +215,13 @@ class GraspTask(Task):
         }
 
     def success(self, sim, history):
-        pos = sim.data.body("object").xpos
+        pos = sim.data.xpos[self.cylinder]
         upright = abs(sim.body_pose("object")[3]) < 0.2 and abs(sim.body_pose("object")[4]) < 0.2
         back = np.linalg.norm(pos[:2] - self.start_xy) < 0.02 and pos[2] < 0.06
         return bool(history.get("lifted", False) and upright and back)
 
     def track(self, sim, history):
-        if sim.data.body("object").xpos[2] > scenes.CYLINDER_HALF_HEIGHT + 0.8 * self.LIFT * 0.9:
+        if sim.data.xpos[self.cylinder][2] > scenes.CYLINDER_HALF_HEIGHT + 0.8 * self.LIFT * 0.9:
             history["lifted"] = True
 
 

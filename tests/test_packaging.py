@@ -40,6 +40,10 @@ def _stub_names() -> dict[str, set[str]]:
                 n.name
                 for n in node.body
                 if isinstance(n, ast.FunctionDef) and not n.name.startswith("__")
+            } | {
+                n.target.id
+                for n in node.body
+                if isinstance(n, ast.AnnAssign) and isinstance(n.target, ast.Name)
             }
         elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
             names[node.target.id] = set()

@@ -8,6 +8,7 @@
 //! - [`sthmp`]: ST-HMP and HMP features of tactile windows.
 //! - [`svm`]: linear SVM by dual coordinate descent, dense or CSR input.
 //! - [`graph`]: skill graphs, modes and their detector, manipulation graphs, the file format.
+//! - [`haptics`]: the simulated hand's per-frame sensor read-out (F/T, electrodes, PAC).
 //! - [`standardize`]: per-channel standardisation.
 
 pub mod bocpd;
@@ -16,6 +17,7 @@ pub mod contact;
 pub mod cpu;
 pub mod error;
 pub mod graph;
+pub mod haptics;
 pub mod oracle;
 pub mod rng;
 pub mod sparse;

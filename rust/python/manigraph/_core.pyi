@@ -379,3 +379,38 @@ class Oracle:
 def window_features(
     frames: ArrayLike, window: int = 20, stride: int = 10
 ) -> NDArray[np.float64]: ...
+
+@final
+class HapticReadout:
+    """The simulated hand's per-frame sensor read-out (built by
+    ``manigraph.envs.haptics.haptic_readout``)."""
+
+    NOISE_DRAWS: int
+    def __init__(
+        self,
+        *,
+        spread: ArrayLike,
+        shear_dirs: ArrayLike,
+        baselines: ArrayLike,
+        gain: float,
+        saturation: float,
+        shear_gain: float,
+        pac: ArrayLike,
+        highpass: float,
+        v1: list[int],
+        v2: list[int],
+        noise: ArrayLike,
+        slots: ArrayLike,
+        cursor: int,
+        tcp_pos: int,
+        tcp_quat: int,
+    ) -> None: ...
+    def read(
+        self,
+        history: NDArray[np.float64],
+        sensordata: NDArray[np.float64],
+        z: NDArray[np.float64],
+    ) -> tuple[
+        NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]
+    ]: ...
+    def tare(self, history: NDArray[np.float64]) -> None: ...

@@ -8,6 +8,7 @@ mod cluster;
 mod contact;
 mod errors;
 mod graph;
+mod haptics;
 mod oracle;
 mod sparse;
 mod svm;
@@ -18,6 +19,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     bocpd::register(m)?;
     cluster::register(m)?;
     graph::register(m)?;
+    haptics::register(m)?;
     oracle::register(m)?;
     contact::register(m)?;
     sparse::register(m)?;
