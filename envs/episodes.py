@@ -220,9 +220,13 @@ class Episode:
 
 
 def demonstrate(
-    config: TaskConfig, seed: int, perturbation: Perturbation | None = None
+    config: TaskConfig,
+    seed: int,
+    perturbation: Perturbation | None = None,
+    on_frame: Callable[[Episode], None] | None = None,
 ) -> Recording:
-    """One seeded demonstration: the object pose varies as a teacher would place it."""
+    """One seeded demonstration: the object pose varies as a teacher would place it.
+    ``on_frame(episode)`` runs after every recorded frame (a video grabs its pictures there)."""
     rng = np.random.default_rng(seed)
     if perturbation is None and config.variability > 0:
         # Human-like placement of the object (+-5 mm): the teacher sees it; a replay would not.
@@ -231,6 +235,8 @@ def demonstrate(
             offset = (0.0, 0.0)  # the screw is fixed in the fixture
         perturbation = Perturbation(object_offset=offset)
     ep = Episode(config, perturbation, seed)  # None: the unperturbed world
+    if on_frame is not None:
+        ep.on_frame = lambda _frame: on_frame(ep)
     try:
         return ep.demonstrate(rng)
     finally:

@@ -99,9 +99,10 @@ def haptic_readout(
     SAT (1 - exp(-GAIN p / SAT)) + SHEAR_GAIN (shear_dirs @ s) tanh(sum t)`` plus noise, and V1,
     V2 the means of :data:`V1_SOURCES`, :data:`V2_SOURCES`. PAC: the accelerometer along
     :data:`PAC_DIRECTION`, high-passed ``y[k] = a (y[k-1] + x[k] - x[k-1])`` sample by sample
-    across frames (restarted at rest by a tare). ``read`` takes the frame's
-    ``HapticReadout.NOISE_DRAWS`` standard normals (wrist 6, electrodes 57, vibration 66, tcp
-    position 3, angles 3); ``tare`` zeroes the wrist on the present frame."""
+    across frames (after a tare it starts from the next sample: no step into the filter).
+    ``read`` takes the frame's ``HapticReadout.NOISE_DRAWS`` standard normals (wrist 6,
+    electrodes 57, vibration 66, tcp position 3, angles 3); ``tare`` zeroes the wrist on the
+    present frame."""
     dirs = electrode_directions()
     rc = 1.0 / (2.0 * np.pi * PAC_HIGHPASS_HZ)
     dt = 1.0 / (FRAME_HZ * SUBSTEPS)

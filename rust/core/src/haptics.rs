@@ -258,8 +258,8 @@ impl HapticReadout {
         sum.map(|s| s / SUBSTEPS as f64)
     }
 
-    /// Zeroes the wrist F/T on the present frame's mean and restarts the PAC filter (a real
-    /// sensor is tared with the hand at rest).
+    /// Zeroes the wrist F/T on the present frame's mean (a real sensor is tared with the hand
+    /// at rest) and restarts the PAC filter's input from the next frame's first sample.
     pub fn tare(&mut self, history: &[f64]) -> Result<()> {
         let rows = self.ordered_rows(history)?;
         let mean = self.means(history, &rows, PAD);
@@ -469,7 +469,7 @@ mod tests {
     #[test]
     fn shear_stretches_only_a_loaded_skin() {
         let mut r = HapticReadout::new(model(0.0), layout()).unwrap();
-        let shear = |k: usize, j: usize| if j == PAD + 1 { 1e-3 } else { 0.0 * k as f64 };
+        let shear = |_: usize, j: usize| if j == PAD + 1 { 1e-3 } else { 0.0 };
         let f = r
             .read(&history(0, shear), &SENSORDATA, &[0.0; NOISE_DRAWS])
             .unwrap();

@@ -6,7 +6,8 @@ policy trained against the graph's oracle, and its evaluation against simulator 
 written to a run folder with figures, ``report.md`` and ``report.json``. Each stage is also a
 subcommand (``manigraph graph peg`` runs up to the manipulation graph); a run resumes from what
 its folder already holds. ``manigraph segment`` segments one demonstration file (the bundled
-grasp demonstration by default) and compares the modalities.
+grasp demonstration by default) and compares the modalities. ``manigraph video TASK`` renders
+one scripted demonstration to a GIF or MP4.
 """
 
 from __future__ import annotations
@@ -146,6 +147,26 @@ def pipeline(args: argparse.Namespace) -> int:
     return 0
 
 
+def video(args: argparse.Namespace) -> int:
+    import os
+
+    # MuJoCo picks its GL backend when it is first imported: off-screen EGL unless told otherwise
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from manigraph.envs.video import save_demonstration_video
+    from manigraph.pipeline.stages import task_config
+
+    config = task_config(args.task)
+    what = f"{args.task} demonstration (seed {args.seed})"
+    if args.failure:
+        what += f" under failure case {args.failure}"
+    t0 = _stage(f"rendering a {what}")
+    path = save_demonstration_video(
+        config, args.out, seed=args.seed, failure=args.failure, fps=args.fps, camera=args.camera
+    )
+    _stage(f"wrote {path} in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from manigraph.pipeline.stages import STAGES, TASK_NAMES
 
@@ -176,6 +197,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", default=None, help="a segmentation TOML config")
     p.add_argument("--window", type=int, default=10, help="event tolerance in frames (default: 10)")
     p.set_defaults(func=segment_demo)
+    p = sub.add_parser("video", help="render one scripted demonstration to a GIF or MP4")
+    p.add_argument("task", nargs="?", default="peg", choices=TASK_NAMES)
+    p.add_argument("--out", default="runs/demo.gif", help="a .gif or .mp4 (default: runs/demo.gif)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--failure", default=None, help="a failure case of the task (e.g. miss_groove)")
+    p.add_argument("--fps", type=float, default=25.0, help="pictures per second (default: 25)")
+    p.add_argument("--camera", default="side", help="a camera of the scene (default: side)")
+    p.set_defaults(func=video)
     return parser
 
 
