@@ -67,11 +67,18 @@ class Controller:
         self.pose = self.tcp_of_joints(sim.base_joints())
         self.command = self.pose.copy()  # last commanded tcp pose, force overtravel included
         self.fingers = np.zeros(3)  # last commanded finger closing targets
+        self._tcp_offset: tuple[bytes, np.ndarray] = (b"", np.zeros(3))
 
     def joints_for(self, tcp_pose: np.ndarray) -> np.ndarray:
         """Base joint targets (x, y, z, yaw, pitch, roll) that put the tcp at ``tcp_pose``."""
         p, (roll, pitch, yaw) = tcp_pose[:3], tcp_pose[3:]
-        base = p - rotation(roll, pitch, yaw) @ np.array([0.0, 0.0, -FINGER_LENGTH])
+        # The tcp's offset from the base, kept while the angles stay the same to the bit (most
+        # motions hold the orientation; the rotation's numpy calls cost ~10 us a frame).
+        key = np.asarray(tcp_pose[3:], dtype=float).tobytes()
+        if key != self._tcp_offset[0]:
+            offset = rotation(roll, pitch, yaw) @ np.array([0.0, 0.0, -FINGER_LENGTH])
+            self._tcp_offset = (key, offset)
+        base = p - self._tcp_offset[1]
         return np.concatenate([base - self.origin, [yaw, pitch, roll]])
 
     def tcp_of_joints(self, q: np.ndarray) -> np.ndarray:
@@ -91,9 +98,10 @@ class Controller:
         frames = []
         overtravel = np.asarray(motion.force, dtype=float) / BASE_KP_LINEAR
         grip = np.asarray(motion.grip, dtype=float)
+        travel = motion.target - start
         for k in range(motion.frames):
             s = min_jerk((k + 1) / n_move)
-            pose = start + s * (motion.target - start)
+            pose = start + s * travel
             if motion.via is not None:
                 pose = pose + np.sin(np.pi * min(1.0, (k + 1) / n_move)) * motion.via
             cmd = pose.copy()
