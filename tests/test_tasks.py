@@ -71,23 +71,30 @@ def _window_change(x: np.ndarray, frame: int, width: int = 15) -> float:
     return float(np.abs(after - before).max())
 
 
+#: Events the electrodes barely see (~3x their noise): the screw breaking loose changes the
+#: torque the blade transmits, not how hard it presses; the BioTac's PAC channel hears the
+#: stick-slip and the wrist the torque drop.
+NOT_IN_ELECTRODES = {("unscrew", "loosen")}
+
+
 @pytest.mark.parametrize("name", list(NOMINAL))
-def test_events_are_visible_in_the_electrodes_or_wrist(nominal, name):
-    """Each event moves some haptic channel well past its noise (measured before the event)."""
+def test_events_are_visible_in_the_electrodes(nominal, name):
+    """Each event moves the electrodes well past their noise (measured before the event), but
+    for the ones in NOT_IN_ELECTRODES, which show in the vibration and the wrist F/T."""
     rec = nominal[name]
     elec = rec.electrodes[:, :, :19].reshape(rec.num_frames, -1)
     for event, frame in rec.events:
         # Frame-to-frame noise before the event (differences ignore slow ramps of a motion).
         noise_e = np.diff(elec[frame - 50 : frame - 20], axis=0).std(axis=0).max() + 1.0
+        if (name, event) not in NOT_IN_ELECTRODES:
+            change = _window_change(elec, frame) / noise_e
+            assert change > 5, f"{name}: {event} at frame {frame}: electrodes {change:.1f}x noise"
+            continue
         noise_f = np.diff(rec.ft[frame - 50 : frame - 20], axis=0).std(axis=0).max() + 0.01
         vib = np.abs(rec.vibration[frame - 10 : frame + 6]).max()
         quiet = np.abs(rec.vibration[frame - 50 : frame - 20]).max() + 0.05
-        visible = (
-            _window_change(elec, frame) > 5 * noise_e
-            or _window_change(rec.ft, frame) > 5 * noise_f
-            or vib > 5 * quiet
-        )
-        assert visible, f"{name}: {event} at frame {frame} is not visible in the haptic signals"
+        assert vib > 5 * quiet, f"{name}: {event} at frame {frame} not heard in the vibration"
+        assert _window_change(rec.ft, frame) > 5 * noise_f, f"{name}: {event} not in the F/T"
 
 
 def test_grasp_contact_events_show_in_the_electrodes(nominal):
