@@ -3,7 +3,8 @@ size of the paper's ST-HMP protocol), manigraph's LinearSVC against scikit-learn
 
     python benches/bench_svm.py [--quick]
 
-Both fit and predict the same pre-sliced folds. manigraph's solver runs each row's dot product
+Both fit and predict the same pre-sliced folds; each 5-fold run three times, alternating, and
+the best of each is compared. manigraph's solver runs each row's dot product
 and update on two threads (one per column half) when rows are this wide and the machine has two
 cores (rows of 2,048 entries or more: the full size, not --quick); scikit-learn's liblinear runs
 on one.
@@ -43,6 +44,9 @@ def cross_validate(model_factory, folds):
     return time.perf_counter() - t0, float(np.mean(scores)), float(np.std(scores))
 
 
+REPEATS = 3
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
@@ -54,10 +58,14 @@ def main() -> None:
     w = np.random.default_rng(1).normal(size=d)
     y = (X @ w > np.median(X @ w)).astype(int)
     folds = folds_of(X, y)
-    t_ours, acc_ours, sd_ours = cross_validate(lambda: mg.LinearSVC(), folds)
-    t_sk, acc_sk, sd_sk = cross_validate(lambda: SkLinearSVC(random_state=0), folds)
+    # Best of three, alternating: this VM's speed drifts by up to 2x between runs.
+    ours, theirs = [], []
+    for _ in range(REPEATS):
+        ours.append(cross_validate(lambda: mg.LinearSVC(), folds))
+        theirs.append(cross_validate(lambda: SkLinearSVC(random_state=0), folds))
+    (t_ours, acc_ours, sd_ours), (t_sk, acc_sk, sd_sk) = min(ours), min(theirs)
     print(
-        f"5-fold CV on {n} x {d} at 10% density: manigraph {t_ours:.2f} s "
+        f"5-fold CV on {n} x {d} at 10% density, best of {REPEATS}: manigraph {t_ours:.2f} s "
         f"(accuracy {acc_ours:.3f} +- {sd_ours:.3f}); scikit-learn LinearSVC {t_sk:.2f} s "
         f"(accuracy {acc_sk:.3f} +- {sd_sk:.3f}); speed-up {t_sk / t_ours:.1f}x"
     )

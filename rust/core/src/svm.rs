@@ -40,7 +40,11 @@ impl<'a> Rows<'a> {
         }
     }
 
-    fn validate(&self) -> Result<()> {
+    /// Checks the rows (shape, CSR structure, column range, finite values) and returns each
+    /// row's squared norm, which the solver needs: one pass over the entries for both, on two
+    /// threads for large matrices (each over half the entries; the first bad entry in row
+    /// order is the one reported, as on one thread).
+    fn checked_norms(&self) -> Result<Vec<f64>> {
         match *self {
             Rows::Dense { data, rows, cols } => {
                 if rows == 0 || cols == 0 {
@@ -52,7 +56,11 @@ impl<'a> Rows<'a> {
                 if data.len() != rows * cols {
                     return Err(Error::shape("X", format!("{rows} x {cols}"), data.len()));
                 }
-                check_finite("X", data, cols, 0)
+                check_finite("X", data, cols, 0)?;
+                Ok(data
+                    .chunks(cols)
+                    .map(|r| r.iter().map(|v| v * v).sum())
+                    .collect())
             }
             Rows::Csr {
                 data,
@@ -79,21 +87,29 @@ impl<'a> Rows<'a> {
                         "inconsistent indptr / indices / data",
                     ));
                 }
-                if let Some(&j) = indices.iter().find(|&&j| j as usize >= cols) {
-                    return Err(Error::shape("X", format!("column indices below {cols}"), j));
+                let scan = |first: usize, last: usize| -> Result<Vec<f64>> {
+                    (first..last)
+                        .map(|i| csr_row_norm(data, indices, indptr, cols, i))
+                        .collect()
+                };
+                let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+                if cores < 2 || data.len() < PARALLEL_CHECK_MIN_ENTRIES {
+                    return scan(0, rows);
                 }
-                if let Some(p) = data.iter().position(|v| !v.is_finite()) {
-                    let row = indptr.partition_point(|&o| o <= p) - 1;
-                    return Err(Error::NonFinite {
-                        name: "X".into(),
-                        row,
-                        col: indices[p] as usize,
-                        value: data[p],
-                    });
-                }
-                Ok(())
+                let mid = indptr.partition_point(|&o| o < data.len() / 2).min(rows);
+                let (low, high) = std::thread::scope(|scope| {
+                    let high = scope.spawn(|| scan(mid, rows));
+                    (scan(0, mid), high.join())
+                });
+                let mut norms = low?;
+                norms.extend(high.unwrap_or_else(|panic| std::panic::resume_unwind(panic))?);
+                Ok(norms)
             }
         }
+    }
+
+    fn validate(&self) -> Result<()> {
+        self.checked_norms().map(|_| ())
     }
 
     /// `w . x_i` (without the bias).
@@ -138,17 +154,66 @@ impl<'a> Rows<'a> {
             }
         }
     }
+}
 
-    fn norm2(&self, i: usize) -> f64 {
-        match *self {
-            Rows::Dense { data, cols, .. } => {
-                data[i * cols..(i + 1) * cols].iter().map(|v| v * v).sum()
-            }
-            Rows::Csr { data, indptr, .. } => {
-                data[indptr[i]..indptr[i + 1]].iter().map(|v| v * v).sum()
-            }
+/// Matrices with at least this many entries are checked and scored on two threads (the goal
+/// detectors' hold ~15 million: a pass over them costs ~20 ms, a tenth of a fit).
+const PARALLEL_CHECK_MIN_ENTRIES: usize = 1 << 20;
+
+/// Row `i`'s squared norm, or the first entry of it with a column out of range or a value
+/// that is not finite.
+fn csr_row_norm(
+    data: &[f64],
+    indices: &[u32],
+    indptr: &[usize],
+    cols: usize,
+    i: usize,
+) -> Result<f64> {
+    let (lo, hi) = (indptr[i], indptr[i + 1]);
+    let (values, columns) = (&data[lo..hi], &indices[lo..hi]);
+    // Four running sums (one would chain every add on the one before) and a branch-free check,
+    // so the pass runs at the speed of memory.
+    let (mut acc, mut bad) = ([0.0; 4], false);
+    for (v, c) in values.chunks_exact(4).zip(columns.chunks_exact(4)) {
+        for k in 0..4 {
+            acc[k] += v[k] * v[k];
+            bad |= (c[k] as usize >= cols) | !v[k].is_finite();
         }
     }
+    let tail = values.len() - values.len() % 4;
+    let mut rest = 0.0;
+    for (&v, &c) in values[tail..].iter().zip(&columns[tail..]) {
+        rest += v * v;
+        bad |= (c as usize >= cols) | !v.is_finite();
+    }
+    let sum = (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest;
+    if !bad {
+        return Ok(sum);
+    }
+    let p = lo
+        + (lo..hi)
+            .position(|p| indices[p] as usize >= cols || !data[p].is_finite())
+            .unwrap_or(0);
+    let j = indices[p];
+    if j as usize >= cols {
+        // scipy's int32 indices arrive reinterpreted: a negative one reads as 2^31 or more
+        let found = if j > i32::MAX as u32 && cols <= i32::MAX as usize {
+            format!("a negative column index ({}) in row {i}", j as i32)
+        } else {
+            format!("{j} in row {i}")
+        };
+        return Err(Error::shape(
+            "X",
+            format!("column indices below {cols}"),
+            found,
+        ));
+    }
+    Err(Error::NonFinite {
+        name: "X".into(),
+        row: i,
+        col: j as usize,
+        value: data[p],
+    })
 }
 
 /// Entries ahead of the current one whose weight is prefetched: a row's columns are sorted
@@ -319,14 +384,16 @@ struct Dual<'a> {
 }
 
 impl<'a> Dual<'a> {
-    fn new(x: &Rows<'_>, y: &'a [f64], opt: &SvmOptions) -> Self {
+    /// `norms`: each row's squared norm.
+    fn new(norms: &[f64], y: &'a [f64], opt: &SvmOptions) -> Self {
         let diag = 0.5 / opt.c;
         Self {
             y,
-            qii: (0..x.rows())
-                .map(|i| x.norm2(i) + opt.bias * opt.bias + diag)
+            qii: norms
+                .iter()
+                .map(|n| n + opt.bias * opt.bias + diag)
                 .collect(),
-            alpha: vec![0.0; x.rows()],
+            alpha: vec![0.0; norms.len()],
             diag,
             bias: opt.bias,
             b: 0.0,
@@ -369,9 +436,9 @@ fn shuffle(order: &mut [usize], rng: &mut SplitMix64) {
 }
 
 /// Dual coordinate descent for the squared-hinge SVM with labels y in {-1, +1}.
-fn solve(x: &Rows<'_>, y: &[f64], opt: &SvmOptions) -> (Vec<f64>, f64, usize) {
+fn solve(x: &Rows<'_>, norms: &[f64], y: &[f64], opt: &SvmOptions) -> (Vec<f64>, f64, usize) {
     let halves = Halves::of(x);
-    let mut descent = Descent::new(x, y, opt, &halves);
+    let mut descent = Descent::new(x, norms, y, opt, &halves);
     let (Rows::Dense { data, .. } | Rows::Csr { data, .. }) = *x;
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     if cores >= 2 && data.len() / x.rows() >= PARALLEL_MIN_ROW_ENTRIES {
@@ -404,13 +471,19 @@ struct Descent<'a> {
 }
 
 impl<'a> Descent<'a> {
-    fn new(x: &'a Rows<'a>, y: &'a [f64], opt: &'a SvmOptions, halves: &'a Halves) -> Self {
+    fn new(
+        x: &'a Rows<'a>,
+        norms: &[f64],
+        y: &'a [f64],
+        opt: &'a SvmOptions,
+        halves: &'a Halves,
+    ) -> Self {
         Self {
             x,
             halves,
             opt,
             w: vec![0.0; x.cols()],
-            dual: Dual::new(x, y, opt),
+            dual: Dual::new(norms, y, opt),
             order: (0..x.rows()).collect(),
             rng: SplitMix64::new(opt.seed),
             epochs: 0,
@@ -579,7 +652,7 @@ impl Drop for AbortOnUnwind<'_> {
 
 impl LinearSvm {
     pub fn fit(x: Rows<'_>, labels: &[i64], options: &SvmOptions) -> Result<Self> {
-        x.validate()?;
+        let norms = x.checked_norms()?;
         if labels.len() != x.rows() {
             return Err(Error::shape(
                 "y",
@@ -613,7 +686,7 @@ impl LinearSvm {
                 .iter()
                 .map(|&l| if l == c { 1.0 } else { -1.0 })
                 .collect();
-            let (w, b, it) = solve(&x, &y, options);
+            let (w, b, it) = solve(&x, &norms, &y, options);
             weights.extend(w);
             intercepts.push(b);
             iterations.push(it);
@@ -638,16 +711,31 @@ impl LinearSvm {
             ));
         }
         let models = self.intercepts.len();
-        let mut out = Vec::with_capacity(x.rows() * models);
-        for i in 0..x.rows() {
-            for m in 0..models {
-                out.push(
-                    x.dot(i, &self.weights[m * self.cols..(m + 1) * self.cols])
-                        + self.intercepts[m],
-                );
+        let scores = |first: usize, last: usize| -> Vec<f64> {
+            let mut out = Vec::with_capacity((last - first) * models);
+            for i in first..last {
+                for m in 0..models {
+                    out.push(
+                        x.dot(i, &self.weights[m * self.cols..(m + 1) * self.cols])
+                            + self.intercepts[m],
+                    );
+                }
             }
+            out
+        };
+        let (Rows::Dense { data, .. } | Rows::Csr { data, .. }) = x;
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        if cores < 2 || data.len() * models < PARALLEL_CHECK_MIN_ENTRIES {
+            return Ok(scores(0, x.rows()));
         }
-        Ok(out)
+        // Rows are independent: half of them on a second thread, the same values.
+        let mid = x.rows() / 2;
+        let (mut low, high) = std::thread::scope(|scope| {
+            let high = scope.spawn(|| scores(mid, x.rows()));
+            (scores(0, mid), high.join())
+        });
+        low.extend(high.unwrap_or_else(|panic| std::panic::resume_unwind(panic)));
+        Ok(low)
     }
 
     pub fn predict(&self, x: Rows<'_>) -> Result<Vec<i64>> {
@@ -672,6 +760,94 @@ impl LinearSvm {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Large matrices are checked on two threads: the same norms as on one, and the first bad
+    /// entry in row order reported whichever half it lies in.
+    #[test]
+    fn checks_on_two_threads_report_the_first_bad_entry_and_the_same_norms() {
+        let mut rng = SplitMix64::new(3);
+        let (rows, cols) = (1200, 1000);
+        let mut data: Vec<f64> = (0..rows * cols).map(|_| rng.next_f64() - 0.5).collect();
+        let mut indices: Vec<u32> = (0..rows * cols).map(|p| (p % cols) as u32).collect();
+        let indptr: Vec<usize> = (0..=rows).map(|i| i * cols).collect();
+        assert!(data.len() >= PARALLEL_CHECK_MIN_ENTRIES);
+        let x = |data: &[f64], indices: &[u32]| {
+            Rows::Csr {
+                data,
+                indices,
+                indptr: &indptr,
+                rows,
+                cols,
+            }
+            .checked_norms()
+        };
+        let norms = x(&data, &indices).unwrap();
+        let serial = Rows::Csr {
+            data: &data[..10 * cols],
+            indices: &indices[..10 * cols],
+            indptr: &indptr[..11],
+            rows: 10,
+            cols,
+        }
+        .checked_norms()
+        .unwrap();
+        assert_eq!(serial, norms[..10], "one thread and two agree");
+        for (i, n) in norms.iter().enumerate() {
+            let plain: f64 = data[i * cols..(i + 1) * cols].iter().map(|v| v * v).sum();
+            assert!((n - plain).abs() <= 1e-12 * plain, "row {i}");
+        }
+        indices[1000 * cols + 7] = u32::MAX; // -1 as scipy's int32
+        data[900 * cols + 3] = f64::NAN;
+        match x(&data, &indices) {
+            Err(Error::NonFinite {
+                row: 900, col: 3, ..
+            }) => {}
+            other => panic!("expected the NaN of row 900 first, got {other:?}"),
+        }
+        data[900 * cols + 3] = 0.5;
+        let err = x(&data, &indices).unwrap_err().to_string();
+        assert!(
+            err.contains("negative column index (-1) in row 1000"),
+            "{err}"
+        );
+    }
+
+    /// Scores of a large matrix, half of its rows on a second thread, are the rows' own dots.
+    #[test]
+    fn scores_on_two_threads_are_each_rows_dot() {
+        let mut rng = SplitMix64::new(8);
+        let (rows, cols) = (700, 2000);
+        let data: Vec<f64> = (0..rows * cols).map(|_| rng.next_f64() - 0.5).collect();
+        let indices: Vec<u32> = (0..rows * cols).map(|p| (p % cols) as u32).collect();
+        let indptr: Vec<usize> = (0..=rows).map(|i| i * cols).collect();
+        let x = Rows::Csr {
+            data: &data,
+            indices: &indices,
+            indptr: &indptr,
+            rows,
+            cols,
+        };
+        assert!(data.len() >= PARALLEL_CHECK_MIN_ENTRIES);
+        let model = LinearSvm {
+            classes: vec![0, 1, 2],
+            weights: (0..3 * cols).map(|_| rng.next_f64()).collect(),
+            intercepts: vec![0.1, -0.2, 0.3],
+            iterations: vec![1; 3],
+            cols,
+        };
+        let scores = model.decision_function(x).unwrap();
+        for i in [0, 1, 349, 350, 699] {
+            for m in 0..3 {
+                let w = &model.weights[m * cols..(m + 1) * cols];
+                let expected = x.dot(i, w) + model.intercepts[m];
+                assert_eq!(
+                    scores[i * 3 + m].to_bits(),
+                    expected.to_bits(),
+                    "row {i}, model {m}"
+                );
+            }
+        }
+    }
 
     /// The two-thread solver runs the serial solver's arithmetic: same weights to the bit, so a
     /// fit does not depend on the machine's core count.
@@ -701,14 +877,15 @@ mod tests {
         };
         let halves = Halves::of(&x);
         let opt = SvmOptions::default();
-        let mut serial = Descent::new(&x, &y, &opt, &halves);
+        let norms = x.checked_norms().unwrap();
+        let mut serial = Descent::new(&x, &norms, &y, &opt, &halves);
         while !serial.finished() {
             serial.serial_epoch();
         }
         // Two threads from the start, and two threads after two serial epochs.
-        let mut threaded = Descent::new(&x, &y, &opt, &halves);
+        let mut threaded = Descent::new(&x, &norms, &y, &opt, &halves);
         threaded.epochs_on_two_threads();
-        let mut mixed = Descent::new(&x, &y, &opt, &halves);
+        let mut mixed = Descent::new(&x, &norms, &y, &opt, &halves);
         mixed.serial_epoch();
         mixed.serial_epoch();
         mixed.epochs_on_two_threads();

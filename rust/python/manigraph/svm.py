@@ -16,11 +16,10 @@ def _is_sparse(X: object) -> bool:
 
 def _csr_parts(X) -> tuple:
     """``X`` as CSR parts the Rust core borrows without copying: float64 values and the
-    column indices as a uint32 view (scipy's int32 indices reinterpret as they are)."""
+    column indices as a uint32 view (scipy's int32 indices reinterpret as they are; the core
+    names a negative one, read as 2^31 or more, when it checks the column range)."""
     X = X.tocsr()
     indices = np.asarray(X.indices)
-    if indices.size and int(indices.min()) < 0:
-        raise ShapeError(f"X.indices: negative column index {int(indices.min())}")
     if indices.dtype != np.int32 and indices.dtype != np.uint32:
         if indices.size and int(indices.max()) > np.iinfo(np.uint32).max:
             raise ShapeError(f"X.indices: column index {int(indices.max())} above 2**32 - 1")
