@@ -93,7 +93,7 @@ def task_judge(config) -> str:
     skill leave the blade preloaded against the slot (0.6 N lateral at rest): the windows of a
     replay without them match no mode, and the oracle missed 26 of 60 nominal successes. The
     peg's skills end at rest, where the online windows show the state (oracle agreement 100%
-    of 60 and of 120); grasp is not measured yet.
+    of 60 and of 120). Grasp's graph has no lift yet (README), so its verdicts say nothing.
     """
     return "exploration" if config.task == "unscrew" else "online"
 
