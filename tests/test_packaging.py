@@ -76,7 +76,9 @@ def test_exactly_one_native_module_is_installed():
 
 
 #: Imported only where a user asks for them (networkx export, TensorBoard logs), lazily.
-OPTIONAL_IMPORTS = {"networkx", "tensorboard"}
+OPTIONAL_IMPORTS = {"networkx", "tensorboard", "imageio_ffmpeg"}
+#: Import names that differ from their distribution's.
+DISTRIBUTIONS = {"PIL": "pillow"}
 
 
 def test_every_third_party_import_is_a_declared_dependency():
