@@ -106,6 +106,7 @@ def test_every_third_party_import_is_a_declared_dependency():
                 top = name.split(".")[0]
                 if top in sys.stdlib_module_names or top == "manigraph":
                     continue
-                if top not in declared and top not in OPTIONAL_IMPORTS:
+                dist = DISTRIBUTIONS.get(top, top).lower()
+                if dist not in declared and top not in OPTIONAL_IMPORTS:
                     missing.setdefault(top, str(f.relative_to(root)))
     assert not missing, f"imported but not in the package's dependencies: {missing}"
