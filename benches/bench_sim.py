@@ -3,8 +3,8 @@
 Runs each task's nominal demonstration through manigraph's Episode (sensor read-out, haptic
 models, recording, ground-truth bookkeeping), then replays the same controls (and unscrew's
 per-frame thread friction) from the same state with bare ``mj_step`` calls; best of three of
-each, alternating. Prints physics steps per second for both and the
-overhead (target of issue 4: <= 15% on top of raw physics).
+each, alternating. Prints physics steps per second for both and the overhead (target of issue
+4: <= 15% on top of raw physics).
 
     python3 benches/bench_sim.py
 """

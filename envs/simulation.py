@@ -60,14 +60,7 @@ class Simulation:
         self.base_act = np.array([m.actuator(j).id for j in BASE_JOINTS])
         self.finger_act = np.array([m.actuator(f).id for f in FINGERS])
         self.finger_qadr = np.array([m.jnt_qposadr[m.joint(f"{f}_close").id] for f in FINGERS])
-        self.haptics = haptic_readout(
-            self.noise,
-            self._history_slots(),
-            # the cursor sits after the first sensor's history header
-            cursor=self._values_block("wrist_force")[0] + 1,
-            tcp_pos=int(m.sensor("tcp_pos").adr[0]),
-            tcp_quat=int(m.sensor("tcp_quat").adr[0]),
-        )
+        self.haptics = haptic_readout(self.noise, **self.sensor_layout())
         self.frame_index = 0
         self._pairs_frame, self._pairs = -1, []
         self._body_ids: dict[str, int] = {}
@@ -80,23 +73,31 @@ class Simulation:
             raise ValueError(f"sensor {name} must keep {SUBSTEPS} samples of history")
         return int(m.sensor_historyadr[sid]), int(m.sensor_dim[sid])
 
-    def _history_slots(self) -> np.ndarray:
-        """(22, 81) indices into ``data.history``: per physical ring slot, the frame's block
-        columns (force 3, torque 3, pad 9, touch 57, accelerometers 9); the read-out orders
-        the slots from the rings' shared cursor."""
-        groups = (
+    def sensor_layout(self) -> dict:
+        """Where the read-out finds this scene's sensors (``haptic_readout``'s arguments):
+        ``slots``, (22, 81) indices into ``data.history``: per physical ring slot, the frame's
+        block columns (force 3, torque 3, pad 9, touch 57, accelerometers 9); ``cursor``, the
+        index of the rings' shared cursor (after the first sensor's history header), from which
+        the read-out orders the slots; ``tcp_pos`` and ``tcp_quat`` in ``data.sensordata``."""
+        m = self.model
+        sensors = (
             ["wrist_force", "wrist_torque"]
             + [f"{f}_pad_{j}" for f in FINGERS for j in ("n", "s1", "s2")]
             + [f"{f}_{e}" for f in FINGERS for e in ELECTRODES]
             + [f"{f}_accel" for f in FINGERS]
         )
         cols = []
-        for name in groups:
+        for name in sensors:
             adr, dim = self._values_block(name)
             values = adr + 2 + SUBSTEPS
             # index [k, j] = value j of the k-th physical slot
             cols.append(values + np.arange(SUBSTEPS)[:, None] * dim + np.arange(dim)[None, :])
-        return np.concatenate(cols, axis=1)
+        return {
+            "slots": np.concatenate(cols, axis=1),
+            "cursor": self._values_block(sensors[0])[0] + 1,
+            "tcp_pos": int(m.sensor("tcp_pos").adr[0]),
+            "tcp_quat": int(m.sensor("tcp_quat").adr[0]),
+        }
 
     # -- control --------------------------------------------------------------------------------
     def command(self, pose_target: np.ndarray, grip: np.ndarray) -> None:

@@ -47,6 +47,10 @@ def demonstration_frames(
 
     def grab(ep: Episode) -> None:
         if (ep.frames - 1) % every == 0:
+            if not pictures:  # the scene is the same for every picture: check its cameras once
+                names = [ep.sim.model.camera(i).name for i in range(ep.sim.model.ncam)]
+                if camera not in names:
+                    raise TaskConfigError(f"camera {camera!r}: the scene has {names}")
             pictures.append(render(ep, camera))
 
     demonstrate(config, seed, perturbation, on_frame=grab)
@@ -54,9 +58,6 @@ def demonstration_frames(
 
 
 def render(ep: Episode, camera: str) -> np.ndarray:
-    names = [ep.sim.model.camera(i).name for i in range(ep.sim.model.ncam)]
-    if camera not in names:
-        raise TaskConfigError(f"camera {camera!r}: the scene has {names}")
     try:
         return ep.sim.render(camera)
     except Exception as e:  # MuJoCo raises several kinds when no GL context can be made

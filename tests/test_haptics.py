@@ -61,11 +61,10 @@ def grasping():
 def test_the_rust_read_out_is_the_documented_model(grasping):
     sim = grasping.sim
     noise = hp.NoiseModel()
-    m = sim.model
-    tcp = (m.sensor("tcp_pos").adr[0], m.sensor("tcp_quat").adr[0])
-    slots = sim._history_slots()
-    cursor_at = sim._values_block("wrist_force")[0] + 1
-    readout = hp.haptic_readout(noise, slots, cursor_at, *tcp)
+    layout = sim.sensor_layout()
+    slots, cursor_at = layout["slots"], layout["cursor"]
+    tcp = (layout["tcp_pos"], layout["tcp_quat"])
+    readout = hp.haptic_readout(noise, **layout)
 
     def samples():
         cursor = int(sim.data.history[cursor_at])
@@ -76,7 +75,7 @@ def test_the_rust_read_out_is_the_documented_model(grasping):
     rng = np.random.default_rng(0)
     prev = None
     for _ in range(5):  # the episode's last command held
-        mujoco.mj_step(m, sim.data, nstep=22)
+        mujoco.mj_step(sim.model, sim.data, nstep=22)
         block = samples()
         z = rng.standard_normal(HapticReadout.NOISE_DRAWS)
         x0 = block[0, 72:].reshape(3, 3) @ (hp.PAC_DIRECTION / np.linalg.norm(hp.PAC_DIRECTION))
@@ -93,10 +92,7 @@ def test_the_rust_read_out_is_the_documented_model(grasping):
 
 def test_tare_zeroes_the_wrist_on_the_frame_it_reads(grasping):
     sim = grasping.sim
-    m = sim.model
-    tcp = (m.sensor("tcp_pos").adr[0], m.sensor("tcp_quat").adr[0])
-    cursor_at = sim._values_block("wrist_force")[0] + 1
-    readout = hp.haptic_readout(hp.NoiseModel.none(), sim._history_slots(), cursor_at, *tcp)
+    readout = hp.haptic_readout(hp.NoiseModel.none(), **sim.sensor_layout())
     z = np.zeros(HapticReadout.NOISE_DRAWS)
     before = readout.read(sim.data.history, sim.data.sensordata, z)[1]
     assert np.abs(before).max() > 0.1  # holding the cylinder loads the wrist
@@ -107,15 +103,13 @@ def test_tare_zeroes_the_wrist_on_the_frame_it_reads(grasping):
 
 def test_bad_read_out_input_is_rejected_by_name(grasping):
     sim = grasping.sim
-    m = sim.model
-    tcp = (m.sensor("tcp_pos").adr[0], m.sensor("tcp_quat").adr[0])
-    cursor_at = sim._values_block("wrist_force")[0] + 1
-    slots = sim._history_slots()
+    layout = sim.sensor_layout()
+    slots, cursor_at = layout["slots"], layout["cursor"]
     with pytest.raises(mg.ShapeError, match="slots"):
-        hp.haptic_readout(hp.NoiseModel(), slots[:, :80], cursor_at, *tcp)
+        hp.haptic_readout(hp.NoiseModel(), **{**layout, "slots": slots[:, :80]})
     with pytest.raises(mg.InvalidParameterError, match="slots"):
-        hp.haptic_readout(hp.NoiseModel(), slots - 10**6, cursor_at, *tcp)
-    readout = hp.haptic_readout(hp.NoiseModel(), slots, cursor_at, *tcp)
+        hp.haptic_readout(hp.NoiseModel(), **{**layout, "slots": slots - 10**6})
+    readout = hp.haptic_readout(hp.NoiseModel(), **layout)
     h, s = sim.data.history, sim.data.sensordata
     with pytest.raises(mg.ShapeError, match="z"):
         readout.read(h, s, np.zeros(10))
