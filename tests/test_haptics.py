@@ -121,3 +121,11 @@ def test_bad_read_out_input_is_rejected_by_name(grasping):
     broken[cursor_at] = 30.0
     with pytest.raises(mg.InvalidParameterError, match="cursor"):
         readout.read(broken, s, np.zeros(HapticReadout.NOISE_DRAWS))
+    diverged = h.copy()
+    diverged[slots[(int(h[cursor_at]) + 1 + 3) % 22, 40]] = np.nan  # sub-step 3, a touch region
+    with pytest.raises(mg.NonFiniteError, match="history.*row 3, column 40"):
+        readout.read(diverged, s, np.zeros(HapticReadout.NOISE_DRAWS))
+    z = np.zeros(HapticReadout.NOISE_DRAWS)
+    z[7] = np.inf
+    with pytest.raises(mg.NonFiniteError, match="z"):
+        readout.read(h, s, z)

@@ -10,7 +10,7 @@
 //! ring of [`SUBSTEPS`] samples each, all with the same cursor, and `slots` maps each physical
 //! ring slot and block column to its place in the buffer.
 
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, check_finite};
 
 /// Physics sub-steps per frame (dt = 1/2200 s).
 pub const SUBSTEPS: usize = 22;
@@ -89,7 +89,7 @@ impl HapticModel {
             ("baselines", &self.baselines),
         ];
         for (name, values) in arrays {
-            crate::error::check_finite(name, values, values.len(), 0)?;
+            check_finite(name, values, values.len(), 0)?;
         }
         let n = &self.noise;
         let scalars = [
@@ -258,11 +258,35 @@ impl HapticReadout {
         sum.map(|s| s / SUBSTEPS as f64)
     }
 
+    /// The first sample of the frame that is not finite (a diverged simulation), named by its
+    /// sub-step and block column; or, if every sample is finite, the overflow of their sums.
+    fn non_finite_sample(&self, history: &[f64], rows: &[usize; SUBSTEPS]) -> Error {
+        for (k, &slot) in rows.iter().enumerate() {
+            let idx = &self.layout.slots[slot * COLUMNS..(slot + 1) * COLUMNS];
+            if let Some(j) = idx.iter().position(|&i| !history[i].is_finite()) {
+                return Error::NonFinite {
+                    name: "history (the frame's sub-step samples)".into(),
+                    row: k,
+                    col: j,
+                    value: history[idx[j]],
+                };
+            }
+        }
+        Error::invalid(
+            "history",
+            "samples too large",
+            "the frame's sums over its sub-steps must stay finite",
+        )
+    }
+
     /// Zeroes the wrist F/T on the present frame's mean (a real sensor is tared with the hand
     /// at rest) and restarts the PAC filter's input from the next frame's first sample.
     pub fn tare(&mut self, history: &[f64]) -> Result<()> {
         let rows = self.ordered_rows(history)?;
         let mean = self.means(history, &rows, PAD);
+        if !mean[FORCE..PAD].iter().all(|v| v.is_finite()) {
+            return Err(self.non_finite_sample(history, &rows));
+        }
         self.tare.copy_from_slice(&mean[FORCE..PAD]);
         self.hp_prev_in = None;
         Ok(())
@@ -283,7 +307,22 @@ impl HapticReadout {
         }
         let rows = self.ordered_rows(history)?;
         let mean = self.means(history, &rows, MEANS);
-        let (m, n) = (&self.model, self.model.noise);
+        let m = &self.model;
+        // PAC input: the accelerometer along `pac`, per sample.
+        let xs: [[f64; FINGERS]; SUBSTEPS] = std::array::from_fn(|k| {
+            let slot = rows[k] * COLUMNS;
+            let idx = &self.layout.slots[slot + ACCEL..slot + COLUMNS];
+            std::array::from_fn(|f| (0..3).map(|j| history[idx[3 * f + j]] * m.pac[j]).sum())
+        });
+        // Everything checked before the filter's state moves: a bad frame changes nothing.
+        if !(mean.iter().all(|v| v.is_finite()) && xs.iter().flatten().all(|v| v.is_finite())) {
+            return Err(self.non_finite_sample(history, &rows));
+        }
+        let (p, q) = (self.layout.tcp_pos, self.layout.tcp_quat);
+        check_finite("sensordata (tcp position)", &sensordata[p..p + 3], 3, 0)?;
+        check_finite("sensordata (tcp quaternion)", &sensordata[q..q + 4], 4, 0)?;
+        check_finite("z", z, NOISE_DRAWS, 0)?;
+        let n = m.noise;
 
         let sd = [n.force, n.force, n.force, n.torque, n.torque, n.torque];
         let ft = std::array::from_fn(|j| mean[FORCE + j] - self.tare[j] + sd[j] * z[j]);
@@ -310,13 +349,10 @@ impl HapticReadout {
             out[ELECTRODES + 1] = average(out, &m.v2);
         }
 
-        // PAC: the accelerometer along `pac`, high-passed sample by sample across frames.
+        // PAC: high-passed sample by sample across frames.
         let mut vibration = [[0.0; SUBSTEPS]; FINGERS];
         let a = m.highpass;
-        for (k, &slot) in rows.iter().enumerate() {
-            let idx = &self.layout.slots[slot * COLUMNS + ACCEL..slot * COLUMNS + COLUMNS];
-            let x: [f64; FINGERS] =
-                std::array::from_fn(|f| (0..3).map(|j| history[idx[3 * f + j]] * m.pac[j]).sum());
+        for (k, &x) in xs.iter().enumerate() {
             // after a tare the filter starts from the first sample: no step into it
             let prev_in = self.hp_prev_in.unwrap_or(x);
             for f in 0..FINGERS {
@@ -331,8 +367,6 @@ impl HapticReadout {
             }
         }
 
-        let p = self.layout.tcp_pos;
-        let q = self.layout.tcp_quat;
         let euler = quat_to_euler([
             sensordata[q],
             sensordata[q + 1],
@@ -596,5 +630,44 @@ mod tests {
         assert!(err(r.read(&h2, &SENSORDATA, &z).unwrap_err()).contains("cursor"));
         h2[0] = f64::NAN;
         assert!(err(r.tare(&h2).unwrap_err()).contains("cursor"));
+
+        // a diverged simulation: named by sub-step and column, and the filter's state kept
+        let ramp = history(4, |k, j| if j == ACCEL { k as f64 } else { 0.0 });
+        let mut good = HapticReadout::new(model(0.0), layout()).unwrap();
+        good.read(&ramp, &SENSORDATA, &z).unwrap();
+        let mut same = good.clone();
+        let mut bad = ramp.clone();
+        bad[1 + ((4 + 1 + 6) % SUBSTEPS) * COLUMNS + ACCEL + 4] = f64::INFINITY;
+        match same.read(&bad, &SENSORDATA, &z) {
+            Err(Error::NonFinite { row: 6, col, .. }) if col == ACCEL + 4 => {}
+            other => panic!("expected sub-step 6, column {}: {other:?}", ACCEL + 4),
+        }
+        bad = ramp.clone();
+        bad[1 + ((4 + 1 + 2) % SUBSTEPS) * COLUMNS + TOUCH] = f64::NAN;
+        assert!(matches!(
+            same.read(&bad, &SENSORDATA, &z),
+            Err(Error::NonFinite { row: 2, .. })
+        ));
+        let mut other = same.clone(); // a tare that succeeds restarts the filter's input
+        assert!(
+            matches!(other.tare(&bad), Ok(())),
+            "the wrist columns are finite"
+        );
+        bad[1 + ((4 + 1 + 2) % SUBSTEPS) * COLUMNS + 1] = f64::NAN;
+        assert!(matches!(
+            same.tare(&bad),
+            Err(Error::NonFinite { row: 2, col: 1, .. })
+        ));
+        assert_eq!(
+            same.read(&ramp, &SENSORDATA, &z).unwrap(),
+            good.read(&ramp, &SENSORDATA, &z).unwrap(),
+            "refused frames left the state as it was"
+        );
+        let mut zn = z;
+        zn[40] = f64::NAN;
+        assert!(err(same.read(&ramp, &SENSORDATA, &zn).unwrap_err()).starts_with("z"));
+        let mut sd = SENSORDATA;
+        sd[4] = f64::NAN;
+        assert!(err(same.read(&ramp, &sd, &z).unwrap_err()).contains("quaternion"));
     }
 }
