@@ -12,8 +12,11 @@ from manigraph.envs.tasks import TaskConfig
 class GraspEnv(OracleEnv):
     """## Description
     A three-finger hand on a Cartesian base reaches a cylinder, pinches it, lifts it about 15 cm
-    and places it back. The failure case ``slip`` lowers the friction so that the cylinder
-    slips out of the pinch when lifted; recovery has to regrasp it harder.
+    and places it back. The failure case ``slip`` makes the cylinder's sides slippery (its
+    base keeps the table's friction): the pinch feels like a firm one, and the cylinder slips
+    out when lifted, which the oracle sees at the top, the hand empty. ``off_centre`` puts the
+    cylinder 19-24 mm along the pinch: one finger misses, which the oracle sees after the
+    pinch. A grip a recovery closes is kept by the skills after it.
 
     ## Action Space
     ``Box(-1, 1, (6,), float32)``: per step (50 ms, 5 frames) the tcp moves by up to 2 mm in

@@ -102,6 +102,10 @@ def cylinder_touch() -> np.ndarray:
     return FINGER_BASE_Y - np.array([reach, side, side])
 
 
+#: Friction between the cylinder and the table (the cylinder's nominal friction).
+TABLE_FRICTION = 0.8
+
+
 def grasp_scene(object_xy=(0.0, 0.0), friction: float = 0.8, mass: float = 0.15) -> Scene:
     x, y = object_xy
     body = f"""
@@ -111,9 +115,17 @@ def grasp_scene(object_xy=(0.0, 0.0), friction: float = 0.8, mass: float = 0.15)
       <geom name="cylinder" type="cylinder" size="{CYLINDER_RADIUS} {CYLINDER_HALF_HEIGHT}"
             mass="{mass}" friction="{friction} 0.005 0.0001" priority="2" rgba="0.2 0.5 0.8 1"/>
     </body>"""
+    # The cylinder stands on the table with the demonstrated friction whatever its sides' is
+    # (a slippery surface where it is held, not a slippery base): an explicit pair replaces
+    # the dynamic contact, with the geoms' contact parameters.
+    table = f"""
+  <contact>
+    <pair geom1="cylinder" geom2="table" condim="3" solref="0.004 1" solimp="0.95 0.99 0.001"
+          friction="{TABLE_FRICTION} {TABLE_FRICTION} 0.005 0.0001 0.0001"/>
+  </contact>"""
     # The hand starts 12 cm above the table, fingertips clear of the cylinder.
     origin = np.array([-0.12, 0.0, 0.12 + FINGER_LENGTH])
-    return Scene(_scene("grasp", origin, body), origin)
+    return Scene(_scene("grasp", origin, body, extra=table), origin)
 
 
 # -- boxes ---------------------------------------------------------------------------------------

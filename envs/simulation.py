@@ -149,6 +149,15 @@ class Simulation:
             for a, b in self._pairs
         )
 
+    def contact_force(self, geoms_a: set[int], geoms_b: set[int]) -> float:
+        """Total normal force (N) of the contacts between two geom sets (ground truth)."""
+        d, total, wrench = self.data, 0.0, np.zeros(6)
+        for i, (a, b) in enumerate(d.contact.geom[: d.ncon].tolist()):
+            if (a in geoms_a and b in geoms_b) or (b in geoms_a and a in geoms_b):
+                mujoco.mj_contactForce(self.model, d, i, wrench)
+                total += float(wrench[0])
+        return total
+
     def geoms_of(self, *bodies: str, prefix: str | None = None) -> set[int]:
         m = self.model
         out = set()

@@ -161,10 +161,23 @@ class Task:
 
 
 class GraspTask(Task):
-    """Reach a cylinder, close one finger, pinch, lift ~15 cm, place it back, release."""
+    """Reach a cylinder, close one finger, pinch, lift ~15 cm, squeeze, place it back, release.
 
-    events = ("finger_contact", "grasp", "lift_off", "touch_down", "release")
+    At the top the teacher tightens its pinch before carrying the cylinder back down, as people
+    do once a load hangs from their fingers (the hold phase's grip force, Johansson and
+    Westling). That squeeze is the sensory event that ends the lift: a smooth stop in the air
+    changes neither the fingertips nor the wrist, so without it lift-off to touch-down is one
+    segment that ends where it began (000 labels this event "lifting the object above the
+    targeted pose"). It also tells placing from pinching, which end at one pose.
+    """
+
+    events = ("finger_contact", "grasp", "lift_off", "squeeze", "touch_down", "release")
     LIFT = 0.15
+    #: Extra finger closing force (N) of the squeeze at the top, over the pinch's 6, 3, 3 N.
+    SQUEEZE = np.array([4.0, 2.0, 2.0])
+    #: Pad normal force (N, all three fingers) above which the cylinder counts as squeezed
+    #: (ground truth; the pinch presses ~8 N, the squeeze ~12 N).
+    SQUEEZED_FORCE = 10.0
 
     def scene(self, perturbation: Perturbation = NOMINAL) -> Scene:
         return scenes.grasp_scene(
@@ -177,6 +190,10 @@ class GraspTask(Task):
         self.pads = [{sim.model.geom(f"{f}_tip").id} for f in ("thumb", "finger1", "finger2")]
         self.cylinder = sim.model.body("object").id  # looked up once: track runs every frame
         self.start_xy = sim.data.xpos[self.cylinder][:2].copy()
+        m = sim.model
+        # The cylinder's surface sets its contacts' friction (priority 2 in the scene).
+        self.friction = float(m.geom_friction[m.geom("cylinder").id][0])
+        self.weight = float(m.body_mass[self.cylinder]) * -float(m.opt.gravity[2])
 
     def demonstration(self, sim, scene, rng):
         # The teacher sees where the cylinder is.
@@ -187,6 +204,7 @@ class GraspTask(Task):
         fopen = scene.grip
         thumb = np.array([touch[0] + 0.0006, fopen[1], fopen[2]])
         pinch = touch + np.array([6.0, 3.0, 3.0]) / FINGER_KP
+        squeeze = pinch + self.SQUEEZE / FINGER_KP
         lift = grasp + _pose(0, 0, self.LIFT + self._jitter(rng, 0.01))
         place = grasp + _pose(0, 0, -0.001)  # a touch below where it was: set it down firmly
         d = self._duration
@@ -195,9 +213,10 @@ class GraspTask(Task):
             Motion("reach", grasp, d(rng, 2.0), fopen, via=via, hold=d(rng, 0.3)),
             Motion("close_finger", grasp, d(rng, 0.5), thumb, hold=d(rng, 0.3)),
             Motion("pinch", grasp, d(rng, 0.5), pinch, hold=d(rng, 0.4)),
-            Motion("lift", lift, d(rng, 2.0), pinch, hold=d(rng, 0.5)),
+            Motion("lift", lift, d(rng, 2.0), pinch, hold=d(rng, 0.2)),
+            Motion("squeeze", lift, d(rng, 0.3), squeeze, hold=d(rng, 0.3)),
             Motion(
-                "place", place, d(rng, 2.0), pinch, force=np.array([0, 0, -2.0]), hold=d(rng, 0.4)
+                "place", place, d(rng, 2.0), squeeze, force=np.array([0, 0, -2.0]), hold=d(rng, 0.4)
             ),
             Motion("release", place, d(rng, 0.4), fopen, hold=d(rng, 0.3)),
             Motion("retreat", place + _pose(0, 0, 0.08), d(rng, 1.0), fopen),
@@ -206,12 +225,17 @@ class GraspTask(Task):
     def contact_state(self, sim):
         pads = [sim.in_contact(p, self.cyl) for p in self.pads]
         on_table = sim.in_contact(self.cyl, self.table)
+        pressed = sum(sim.contact_force(p, self.cyl) for p in self.pads) if all(pads) else 0.0
         return {
             "finger_contact": pads[0],
             "grasp": all(pads),
             "lift_off": not on_table,
+            "squeeze": not on_table and pressed > self.SQUEEZED_FORCE,
             "touch_down": on_table,
             "release": not any(pads),
+            # The pinch's friction cannot carry the cylinder (it would slip out when lifted):
+            # a state mode discovery should tell from a firm pinch, not an event of the task.
+            "weak_grasp": all(pads) and self.friction * pressed < self.weight,
         }
 
     def success(self, sim, history):

@@ -16,7 +16,7 @@ from manigraph.envs.scenes import BOARD_TOP, GROOVE_DEPTH, rect_minus
 from manigraph.envs.tasks import Perturbation, TaskConfig, TaskConfigError
 
 NOMINAL = {
-    "grasp": ("finger_contact", "grasp", "lift_off", "touch_down", "release"),
+    "grasp": ("finger_contact", "grasp", "lift_off", "squeeze", "touch_down", "release"),
     "unscrew": ("tip_contact", "insertion", "loosen"),
     "peg-straight": ("surface_contact", "groove_entry", "hole_top", "hole_bottom"),
     "peg-square": ("surface_contact", "groove_entry", "corner", "hole_top", "hole_bottom"),
@@ -104,7 +104,26 @@ def test_grasp_contact_events_show_in_the_electrodes(nominal):
     fingers = rec.electrodes[:, 1:, :19].mean(axis=(1, 2))
     assert thumb[ev["finger_contact"] + 10] - thumb[ev["finger_contact"] - 10] > 30
     assert fingers[ev["grasp"] + 10] - fingers[ev["grasp"] - 10] > 30
+    # The squeeze at the top, the lift's end, presses every pad harder.
+    assert thumb[ev["squeeze"] + 10] - thumb[ev["squeeze"] - 10] > 30
+    assert fingers[ev["squeeze"] + 10] - fingers[ev["squeeze"] - 10] > 30
     assert thumb[ev["release"] + 20] - thumb[ev["release"] - 10] < -30
+
+
+def test_a_slippery_pinch_is_a_weak_grasp_in_ground_truth():
+    """The slip failure's pinch touches like a firm one; ground truth tells them apart by
+    whether its friction can carry the cylinder (evaluation only, not an event)."""
+    cfg = TaskConfig("grasp")
+    for scale, weak in ((1.0, False), (0.08, True)):
+        ep = Episode(cfg, Perturbation(friction_scale=scale), seed=0)
+        try:
+            motions = ep.task.demonstration(ep.sim, ep.scene, np.random.default_rng(0))
+            for m in motions[:3]:  # reach, close one finger, pinch
+                ep.run(m)
+            state = ep.task.contact_state(ep.sim)
+        finally:
+            ep.close()
+        assert state["grasp"] and state["weak_grasp"] is weak, (scale, state)
 
 
 def test_peg_enters_the_hole_and_never_the_surface(nominal):
@@ -122,7 +141,8 @@ def test_peg_enters_the_hole_and_never_the_surface(nominal):
 @pytest.mark.parametrize(
     ("name", "perturbation", "missing"),
     [
-        ("grasp", Perturbation(friction_scale=0.12), "lift_off"),  # slips out of the grasp
+        ("grasp", Perturbation(friction_scale=0.08), "squeeze"),  # slips out: never up there
+        ("grasp", Perturbation(object_offset=(0.021, 0.0)), "grasp"),  # one finger misses
         ("peg-straight", Perturbation(object_offset=(0.0, 0.009)), "groove_entry"),  # misses it
         ("peg-square", Perturbation((0.004, 0.0), friction_scale=3.0), "corner"),  # jams
         ("unscrew", Perturbation(object_offset=(0.008, 0.0)), "insertion"),  # misses the head
