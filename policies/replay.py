@@ -92,8 +92,8 @@ def task_judge(config) -> str:
     The twisting skills end while the screw turns, and mode discovery's explorations after each
     skill leave the blade preloaded against the slot (0.6 N lateral at rest): the windows of a
     replay without them match no mode, and the oracle missed 26 of 60 nominal successes. The
-    peg's skills end at rest, where the online windows show the state (oracle agreement 100%
-    of 60 and of 120). Grasp's graph has no lift yet (README), so its verdicts say nothing.
+    peg's and the grasp's skills end at rest, where the online windows show the state (peg:
+    oracle agreement 100% of 60 and of 120).
     """
     return "exploration" if config.task == "unscrew" else "online"
 
@@ -121,7 +121,8 @@ def recover(
 ) -> tuple[bool, int]:
     """Lets ``policy`` act, as in a recovery environment, until the oracle sees the success of
     ``skill`` or of a later skill, confirmed by a probe (with ``plan``: the next planned skill,
-    then explorations); returns whether it did and the skill reached."""
+    then explorations); returns whether it did, the skill reached and how far the policy
+    closed the fingers (m; negative: opened)."""
     rec = Oracle(watch.oracle_graph, 1, RECOVERY_ORACLE)
     rec.reset(0, skill)
     driver = Driver(episode)
@@ -143,9 +144,9 @@ def recover(
             watch.feed(frames)
             frames = frames[-FRAMES_PER_STEP:]
         if j["terminated"][0]:
-            return True, int(j["skill"][0])
+            return True, int(j["skill"][0]), driver.grip
         obs = driver.observation(frames, j["belief"][0], np.eye(n_skills)[int(j["skill"][0])])
-    return False, skill
+    return False, skill, driver.grip
 
 
 @dataclass
@@ -153,7 +154,7 @@ class SkillRun:
     skill: int
     start_frame: int
     end_frame: int
-    goal_detected: bool
+    goal_detected: bool  # the oracle saw its success (acted on only with goal detection)
     attempts: int
     recovered: bool = False
 
@@ -227,18 +228,22 @@ class GraphReplay:
         )
         result = ReplayResult(False, False)
         plan_index = {p.skill: i for i, p in enumerate(self.plan)}
+        # How much harder than learned the fingers close: what a confirmed recovery squeezed
+        # (or loosened) them by stays for the skills after it, as its pose offset does.
+        grip_offset = 0.0
         i = 0
         while i < len(self.plan):
             ps = self.plan[i]
             ctl = episode.controller
             target = ps.target if i == 0 else ctl.pose + (ps.target - self.plan[i - 1].target)
+            grip = ps.grip + grip_offset
             if watch is not None:
                 watch.set_skill(ps.skill)
             start_frame, attempts, reached = episode.frames, 0, False
             force = np.zeros(3)
             while True:
                 attempts += 1
-                reached = self._run_motion(episode, watch, ps, target, force)
+                reached = self._run_motion(episode, watch, ps, target, grip, force)
                 if reached or not self.goal_detection or attempts > self.max_retries:
                     break
                 force = force + np.array([0.0, 0.0, -RETRY_FORCE])
@@ -250,11 +255,12 @@ class GraphReplay:
                     result.runs.append(run)
                     break
                 if self.recovery is not None:
-                    run.recovered, reached = recover(
+                    run.recovered, reached, squeezed = recover(
                         episode, watch, ps.skill, self.recovery, self.recovery_steps, self.plan
                     )
                     run.end_frame = episode.frames
                     if run.recovered:
+                        grip_offset += squeezed
                         watch.set_skill(reached)
                         watch.goal_held = reached == watch.goal_skill
             result.runs.append(run)
@@ -265,7 +271,12 @@ class GraphReplay:
             at = watch.skill if online else ps.skill
             i = max(i, plan_index.get(at, i)) + 1
         if watch is not None:
-            result.oracle_goal = watch.goal_held
+            # The task's verdict: the goal skill's success held at the end, and every skill on
+            # the way seen to succeed (or recovered). Grasp ends as it began, the cylinder on
+            # the table and the hand empty: only the lift's verdict tells a slip.
+            result.oracle_goal = watch.goal_held and all(
+                r.goal_detected or r.recovered for r in result.runs
+            )
         result.success = bool(episode.recording().success)
         return result, watch
 
@@ -283,15 +294,17 @@ class GraphReplay:
             watch.goal_held = False
         return bool(success)
 
-    def _run_motion(self, episode, watch, ps, target, force) -> bool:
-        # With goal detection the target is held a moment, so that the oracle's window can
-        # fill with the state the skill ended in.
+    def _run_motion(self, episode, watch, ps, target, grip, force) -> bool:
+        # Watched by the oracle, the target is held a moment, so that the oracle's window can
+        # fill with the state the skill ended in; open loop too, which only does not act on
+        # the verdict (the task's verdict needs every skill's: without the hold the peg's
+        # first two skills moved on before their contact reached the window).
         # Judged by exploration, open loop explores after every skill too (it only does not
         # act on the verdicts): the world a skill ends in is then the one mode discovery saw,
         # where explorations after every skill had pushed and turned the tool.
         by_exploration = watch is not None and self.judge == "exploration"
-        hold = GOAL_HOLD if self.goal_detection and not by_exploration else 0.0
-        motion = Motion(f"skill_{ps.skill}", target, ps.duration, ps.grip, force, hold=hold)
+        hold = GOAL_HOLD if watch is not None and not by_exploration else 0.0
+        motion = Motion(f"skill_{ps.skill}", target, ps.duration, grip, force, hold=hold)
         if watch is None:
             episode.run(motion)
             return False
@@ -320,4 +333,4 @@ class GraphReplay:
         fired = episode.run(motion, goal)
         if stream is not None:
             return fired
-        return self.goal_detection and watch.reached
+        return watch.reached  # the oracle's verdict, acted on only with goal detection

@@ -75,3 +75,41 @@ def test_unscrewing_is_judged_by_the_explorations_after_each_skill():
         else:
             assert not result.success and not result.oracle_goal and not detected[0]
             assert (result.first_failure == 0) is goal_detection
+
+
+def test_a_grasp_succeeds_only_when_every_skill_did():
+    """The grasp ends as it began, the hand empty beside the cylinder on the table: the
+    oracle's verdict on the task needs every skill's success on the way, the lift's above
+    all. Nominal, every goal is seen; off centre, the pinch's failure is; with slippery
+    sides the cylinder slips out of the lift, and though the last skill's success holds at
+    the end, the verdict is failure."""
+    from manigraph.envs.oracle_env import load_task_graph
+    from manigraph.envs.tasks import TaskConfig
+    from manigraph.skills import replay_plan
+
+    cfg = TaskConfig("grasp")
+    assert replay.task_judge(cfg) == "online"
+    graph = load_task_graph(cfg, None)
+    plan = replay_plan(graph.skill_graph)
+    assert len(plan) == 6  # reach (closing one finger), pinch, lift, place, release, retreat
+    rng = np.random.default_rng(0)
+    cases = {
+        "nominal": NOMINAL,
+        "off_centre": failures.failure_case(cfg, "off_centre").draw(rng),
+        "slip": failures.failure_case(cfg, "slip").draw(rng),
+    }
+    for name, perturbation in cases.items():
+        ep = Episode(cfg, perturbation, seed=6)
+        try:
+            result, watch = replay.GraphReplay(plan, graph, goal_detection=name != "slip").run(ep)
+        finally:
+            ep.close()
+        detected = [r.goal_detected for r in result.runs]
+        if name == "nominal":
+            assert result.success and result.oracle_goal and all(detected), detected
+            continue
+        assert not result.success and not result.oracle_goal, (name, detected)
+        if name == "off_centre":
+            assert result.first_failure == 1 and detected[:1] == [True], detected
+        else:
+            assert watch.goal_held and not detected[2], detected  # the lift's verdict

@@ -31,8 +31,9 @@
 //!
 //! # Reward (weights in [`RewardWeights`], all configurable)
 //! - `success`: the success mode of the current skill is entered (with `skip_ahead`, also that of
-//!   a skill further along the graph, which the oracle then moves to; with `advance` it goes on
-//!   to the most probable next skill);
+//!   a skill further along the graph, which the oracle then moves to, unless that mode is a
+//!   failure of the current skill or the success of one at or before it; with `advance` it goes
+//!   on to the most probable next skill);
 //! - `goal`: that skill is the graph's goal skill;
 //! - `progress`: times the decrease of the graph distance to the goal when the oracle advances;
 //! - `failure`: another known mode is entered (a failure mode of this skill, or another skill's
@@ -522,11 +523,19 @@ impl Oracle {
 
     /// The skill whose success mode `mode` is, seen from `skill`: that skill itself, or with
     /// `skip_ahead` the nearest one further along the graph (a recovery may skip ahead, e.g.
-    /// the peg drops straight into the hole).
+    /// the peg drops straight into the hole). Not ahead into a mode that shows no progress:
+    /// how `skill` itself fails, or the success of a skill at or before it. The grasp ends as
+    /// it starts, the hand empty beside the cylinder on the table: a recovery that lets go of
+    /// the cylinder would otherwise have "skipped ahead" to the release.
     fn success_of(&self, skill: usize, mode: usize) -> Option<usize> {
-        (0..self.graph.skills.num_skills())
+        let n = self.graph.skills.num_skills();
+        let no_progress = self.graph.failure_modes[skill].contains(&mode)
+            || (0..n).any(|s| {
+                self.graph.success_mode[s] == Some(mode) && self.reach[s][skill].is_some()
+            });
+        (0..n)
             .filter(|&s| self.graph.success_mode[s] == Some(mode))
-            .filter(|&s| s == skill || self.config.skip_ahead)
+            .filter(|&s| s == skill || (self.config.skip_ahead && !no_progress))
             .filter_map(|s| self.reach[skill][s].map(|d| (d, s)))
             .min()
             .map(|(_, s)| s)
@@ -731,14 +740,33 @@ mod tests {
     /// Two skills (reach -> contact, press -> pressed); pressing perturbed stays in light
     /// contact (skill 1's failure mode is skill 0's success mode, as a slip would be).
     fn graph() -> ManipulationGraph {
+        graph_with(0.0)
+    }
+
+    /// [`graph`] with the contact level a perturbed reach ends in.
+    fn graph_with(reach_failure: f64) -> ManipulationGraph {
+        chain(&[1.0, 2.0], &[(1, 1.0), (0, reach_failure)], 2)
+    }
+
+    /// A chain of skills, skill `i`'s demonstrated segments ending 0.1 m lower than skill
+    /// `i - 1`'s and its nominal explorations at contact level `nominal[i]`; `perturbed` lists
+    /// (skill, level) of failed explorations; `n_modes` modes are discovered.
+    fn chain(nominal: &[f64], perturbed: &[(usize, f64)], n_modes: usize) -> ManipulationGraph {
         let mut segs = Vec::new();
         for demo in 0..6 {
-            for (i, z) in [0.1, 0.0].iter().enumerate() {
+            for i in 0..nominal.len() {
                 segs.push(Segment {
                     demo,
                     start: i * 10,
                     end: i * 10 + 10,
-                    final_pose: [0.0, 0.0, *z + 0.001 * demo as f64, 0.0, 0.0, 0.0],
+                    final_pose: [
+                        0.0,
+                        0.0,
+                        0.1 * (1.0 - i as f64) + 0.001 * demo as f64,
+                        0.0,
+                        0.0,
+                        0.0,
+                    ],
                     target_pose: None,
                     target_force: None,
                     target_grip: None,
@@ -748,22 +776,23 @@ mod tests {
         let skills = SkillGraph::build(
             &segs,
             &SkillGraphOptions {
-                n_skills: Some(2),
+                n_skills: Some(nominal.len()),
                 ..SkillGraphOptions::default()
             },
         )
         .unwrap();
-        let s_reach = skills.assignments[0].unwrap();
-        let s_press = skills.assignments[1].unwrap();
+        let id: Vec<usize> = (0..nominal.len())
+            .map(|i| skills.assignments[i].unwrap())
+            .collect();
         let mut rng = SplitMix64::new(1);
         let mut feats = Vec::new();
         let mut ex = Vec::new();
-        for (skill, level, nominal) in [
-            (s_reach, 1.0, true),
-            (s_press, 2.0, true),
-            (s_press, 1.0, false),
-            (s_reach, 0.0, false),
-        ] {
+        let runs = nominal
+            .iter()
+            .enumerate()
+            .map(|(i, l)| (id[i], *l, true))
+            .chain(perturbed.iter().map(|&(i, l)| (id[i], l, false)));
+        for (skill, level, nominal) in runs {
             for _ in 0..8 {
                 let frames: Vec<f64> = (0..40).flat_map(|_| frame(level, &mut rng)).collect();
                 let f = window_features(&frames, 20, 20).unwrap();
@@ -773,7 +802,8 @@ mod tests {
                 }
             }
         }
-        let modes = discover_modes(&feats, FEATURE_DIM, &ex, 2, &ModeOptions::default()).unwrap();
+        let modes =
+            discover_modes(&feats, FEATURE_DIM, &ex, n_modes, &ModeOptions::default()).unwrap();
         ManipulationGraph::new(skills, modes, &feats, FEATURE_DIM).unwrap()
     }
 
@@ -846,6 +876,68 @@ mod tests {
             }
         }
         assert!(end.is_some());
+    }
+
+    #[test]
+    fn skipping_ahead_never_lands_in_a_failure_of_the_skill_itself() {
+        // A perturbed reach presses hard: that state is the press's success and the reach's
+        // failure. Seen from the reach, even a recovery that may skip ahead must fail there.
+        let g = graph_with(2.0);
+        let reach = g.skills.start_skill();
+        let pressed = g.success_mode[g.goal_skill].unwrap();
+        assert!(g.failure_modes[reach].contains(&pressed));
+        let config = OracleConfig {
+            termination: Termination::SkillSuccess,
+            skip_ahead: true,
+            ..OracleConfig::default()
+        };
+        let mut o = Oracle::new(g, config, 1).unwrap();
+        o.reset(0, Some(reach)).unwrap();
+        let mut rng = SplitMix64::new(3);
+        let mut saw_failure = false;
+        for _ in 0..10 {
+            let j = o.step(&batch(&[2.0], 5, &mut rng), 5).unwrap().remove(0);
+            assert!(!j.terminated && !j.success && j.terms.success == 0.0);
+            saw_failure |= j.failure;
+        }
+        assert!(saw_failure);
+    }
+
+    #[test]
+    fn skipping_ahead_never_lands_in_the_success_of_an_earlier_skill() {
+        // Free, pressed, free again (the grasp's reach, pinch, release): from the press, the
+        // hand let go reads as the release's success, but it is where the task began.
+        let g = chain(&[0.0, 2.0, 0.0], &[(1, 1.0)], 3);
+        let order: Vec<usize> = {
+            let start = g.skills.start_skill();
+            let next = g.skills.next_skills(start).unwrap()[0].0;
+            vec![start, next, g.skills.next_skills(next).unwrap()[0].0]
+        };
+        let free = g.success_mode[order[0]].unwrap();
+        assert_eq!(g.success_mode[order[2]], Some(free));
+        let config = OracleConfig {
+            termination: Termination::SkillSuccess,
+            skip_ahead: true,
+            ..OracleConfig::default()
+        };
+        let mut o = Oracle::new(g, config, 1).unwrap();
+        o.reset(0, Some(order[1])).unwrap();
+        let mut rng = SplitMix64::new(5);
+        for _ in 0..10 {
+            let j = o.step(&batch(&[0.0], 5, &mut rng), 5).unwrap().remove(0);
+            assert!(!j.terminated && !j.success && j.terms.success == 0.0);
+        }
+        // Pressing again is the press's own success.
+        let mut done = false;
+        for _ in 0..20 {
+            let j = o.step(&batch(&[2.0], 5, &mut rng), 5).unwrap().remove(0);
+            if j.terminated {
+                assert!(j.success);
+                done = true;
+                break;
+            }
+        }
+        assert!(done);
     }
 
     #[test]
