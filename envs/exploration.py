@@ -153,11 +153,8 @@ def confirm_by_probe(
     following = [(a, b) for a, b in zip(steps, steps[1:], strict=False) if a.skill == pending]
     if following:
         this, after = following[0]
-        ctl = episode.controller
-        target = ctl.pose + (after.target - this.target)
-        # With the grip the agent closed (or opened) the fingers to, as a replay goes on.
-        grip = after.grip if posture is None else after.grip + (ctl.grip - posture["grip"])
-        motion = Motion(f"confirm_{after.skill}", target, after.duration, grip)
+        target = episode.controller.pose + (after.target - this.target)
+        motion = Motion(f"confirm_{after.skill}", target, after.duration, after.grip)
         episode.run(motion, lambda f: float(np.linalg.norm(f.ft[:3])) > PROBE_FORCE_LIMIT)
         shown, posture = after.skill, None
     rotations = explores_rotations(episode.config)

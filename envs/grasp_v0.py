@@ -16,7 +16,7 @@ class GraspEnv(OracleEnv):
     base keeps the table's friction): the pinch feels like a firm one, and the cylinder slips
     out when lifted, which the oracle sees at the top, the hand empty. ``off_centre`` puts the
     cylinder 19-24 mm along the pinch: one finger misses, which the oracle sees after the
-    pinch. A grip a recovery closes is kept by the skills after it.
+    pinch.
 
     ## Action Space
     ``Box(-1, 1, (6,), float32)``: per step (50 ms, 5 frames) the tcp moves by up to 2 mm in

@@ -121,8 +121,7 @@ def recover(
 ) -> tuple[bool, int]:
     """Lets ``policy`` act, as in a recovery environment, until the oracle sees the success of
     ``skill`` or of a later skill, confirmed by a probe (with ``plan``: the next planned skill,
-    then explorations); returns whether it did, the skill reached and how far the policy
-    closed the fingers (m; negative: opened)."""
+    then explorations); returns whether it did and the skill reached."""
     rec = Oracle(watch.oracle_graph, 1, RECOVERY_ORACLE)
     rec.reset(0, skill)
     driver = Driver(episode)
@@ -144,9 +143,9 @@ def recover(
             watch.feed(frames)
             frames = frames[-FRAMES_PER_STEP:]
         if j["terminated"][0]:
-            return True, int(j["skill"][0]), driver.grip
+            return True, int(j["skill"][0])
         obs = driver.observation(frames, j["belief"][0], np.eye(n_skills)[int(j["skill"][0])])
-    return False, skill, driver.grip
+    return False, skill
 
 
 @dataclass
@@ -228,22 +227,18 @@ class GraphReplay:
         )
         result = ReplayResult(False, False)
         plan_index = {p.skill: i for i, p in enumerate(self.plan)}
-        # How much harder than learned the fingers close: what a confirmed recovery squeezed
-        # (or loosened) them by stays for the skills after it, as its pose offset does.
-        grip_offset = 0.0
         i = 0
         while i < len(self.plan):
             ps = self.plan[i]
             ctl = episode.controller
             target = ps.target if i == 0 else ctl.pose + (ps.target - self.plan[i - 1].target)
-            grip = ps.grip + grip_offset
             if watch is not None:
                 watch.set_skill(ps.skill)
             start_frame, attempts, reached = episode.frames, 0, False
             force = np.zeros(3)
             while True:
                 attempts += 1
-                reached = self._run_motion(episode, watch, ps, target, grip, force)
+                reached = self._run_motion(episode, watch, ps, target, force)
                 if reached or not self.goal_detection or attempts > self.max_retries:
                     break
                 force = force + np.array([0.0, 0.0, -RETRY_FORCE])
@@ -255,12 +250,11 @@ class GraphReplay:
                     result.runs.append(run)
                     break
                 if self.recovery is not None:
-                    run.recovered, reached, squeezed = recover(
+                    run.recovered, reached = recover(
                         episode, watch, ps.skill, self.recovery, self.recovery_steps, self.plan
                     )
                     run.end_frame = episode.frames
                     if run.recovered:
-                        grip_offset += squeezed
                         watch.set_skill(reached)
                         watch.goal_held = reached == watch.goal_skill
             result.runs.append(run)
@@ -294,7 +288,7 @@ class GraphReplay:
             watch.goal_held = False
         return bool(success)
 
-    def _run_motion(self, episode, watch, ps, target, grip, force) -> bool:
+    def _run_motion(self, episode, watch, ps, target, force) -> bool:
         # Watched by the oracle, the target is held a moment, so that the oracle's window can
         # fill with the state the skill ended in; open loop too, which only does not act on
         # the verdict (the task's verdict needs every skill's: without the hold the peg's
@@ -304,7 +298,7 @@ class GraphReplay:
         # where explorations after every skill had pushed and turned the tool.
         by_exploration = watch is not None and self.judge == "exploration"
         hold = GOAL_HOLD if watch is not None and not by_exploration else 0.0
-        motion = Motion(f"skill_{ps.skill}", target, ps.duration, grip, force, hold=hold)
+        motion = Motion(f"skill_{ps.skill}", target, ps.duration, ps.grip, force, hold=hold)
         if watch is None:
             episode.run(motion)
             return False
