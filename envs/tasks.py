@@ -234,7 +234,8 @@ class GraspTask(Task):
             "touch_down": on_table,
             "release": not any(pads),
             # The pinch's friction cannot carry the cylinder (it would slip out when lifted):
-            # a state mode discovery should tell from a firm pinch, not an event of the task.
+            # what tells a slippery pinch from a firm one in the evaluation (they touch alike,
+            # and their explorations fell into one mode); not an event of the task.
             "weak_grasp": all(pads) and self.friction * pressed < self.weight,
         }
 
