@@ -138,23 +138,27 @@ class Simulation:
         out[3:] = quat_to_euler(self.data.xquat[i])
         return out
 
-    def in_contact(self, geoms_a: set[int], geoms_b: set[int]) -> bool:
+    def _contact_pairs(self) -> list[list[int]]:
+        """This frame's contacts as geom id pairs, read once a frame (in MuJoCo's order)."""
         # A handful of contacts per frame: plain Python beats numpy's set operations here.
         if self._pairs_frame != self.frame_index:
             d = self.data
             self._pairs = d.contact.geom[: d.ncon].tolist()
             self._pairs_frame = self.frame_index
+        return self._pairs
+
+    def in_contact(self, geoms_a: set[int], geoms_b: set[int]) -> bool:
         return any(
             (a in geoms_a and b in geoms_b) or (b in geoms_a and a in geoms_b)
-            for a, b in self._pairs
+            for a, b in self._contact_pairs()
         )
 
     def contact_force(self, geoms_a: set[int], geoms_b: set[int]) -> float:
         """Total normal force (N) of the contacts between two geom sets (ground truth)."""
-        d, total, wrench = self.data, 0.0, np.zeros(6)
-        for i, (a, b) in enumerate(d.contact.geom[: d.ncon].tolist()):
+        total, wrench = 0.0, np.zeros(6)
+        for i, (a, b) in enumerate(self._contact_pairs()):
             if (a in geoms_a and b in geoms_b) or (b in geoms_a and a in geoms_b):
-                mujoco.mj_contactForce(self.model, d, i, wrench)
+                mujoco.mj_contactForce(self.model, self.data, i, wrench)
                 total += float(wrench[0])
         return total
 

@@ -878,6 +878,18 @@ mod tests {
         assert!(end.is_some());
     }
 
+    /// A recovery oracle over `g` that may skip ahead, at `skill`.
+    fn skipping_oracle(g: ManipulationGraph, skill: usize) -> Oracle {
+        let config = OracleConfig {
+            termination: Termination::SkillSuccess,
+            skip_ahead: true,
+            ..OracleConfig::default()
+        };
+        let mut o = Oracle::new(g, config, 1).unwrap();
+        o.reset(0, Some(skill)).unwrap();
+        o
+    }
+
     #[test]
     fn skipping_ahead_never_lands_in_a_failure_of_the_skill_itself() {
         // A perturbed reach presses hard: that state is the press's success and the reach's
@@ -886,13 +898,7 @@ mod tests {
         let reach = g.skills.start_skill();
         let pressed = g.success_mode[g.goal_skill].unwrap();
         assert!(g.failure_modes[reach].contains(&pressed));
-        let config = OracleConfig {
-            termination: Termination::SkillSuccess,
-            skip_ahead: true,
-            ..OracleConfig::default()
-        };
-        let mut o = Oracle::new(g, config, 1).unwrap();
-        o.reset(0, Some(reach)).unwrap();
+        let mut o = skipping_oracle(g, reach);
         let mut rng = SplitMix64::new(3);
         let mut saw_failure = false;
         for _ in 0..10 {
@@ -915,13 +921,7 @@ mod tests {
         };
         let free = g.success_mode[order[0]].unwrap();
         assert_eq!(g.success_mode[order[2]], Some(free));
-        let config = OracleConfig {
-            termination: Termination::SkillSuccess,
-            skip_ahead: true,
-            ..OracleConfig::default()
-        };
-        let mut o = Oracle::new(g, config, 1).unwrap();
-        o.reset(0, Some(order[1])).unwrap();
+        let mut o = skipping_oracle(g, order[1]);
         let mut rng = SplitMix64::new(5);
         for _ in 0..10 {
             let j = o.step(&batch(&[0.0], 5, &mut rng), 5).unwrap().remove(0);
