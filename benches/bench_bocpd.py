@@ -8,7 +8,8 @@ Samples/s are wall-clock over the whole series through each package's Python API
 the best of three runs (this machine's speed varies between runs).
 GFLOP/s counts the arithmetic of the rank-one kernel actually run (run-length updates times
 ~2.5 d^2 + 13 d flops) against a peak you pass with --peak-gflops (default 55, the figure quoted
-for one core of this machine's kind).
+for one core of this machine's kind); not for default mode from d = 16, whose young runs are
+updated in low rank.
 """
 
 from __future__ import annotations
@@ -35,6 +36,9 @@ def flops_per_update(d: int) -> float:
 
 
 REPEATS = 3
+
+#: From this dimension on, default mode uses the NIW model's per-run layout (`niw_per_run.rs`).
+PER_RUN_FROM = 16
 
 
 def time_manigraph(x: np.ndarray, prior: mg.NiwPrior, **kwargs) -> tuple[float, float, int]:
@@ -91,7 +95,10 @@ def main() -> None:
         ]
         for name, x, kwargs in modes:
             sps, kept, _ = time_manigraph(x, prior, **kwargs)
-            gflops = sps * kept * flops_per_update(d) / 1e9
+            # From 16 dimensions the default mode stores runs one by one and its young runs
+            # cost O(n d), not a rank-one update's O(d^2): its flops are not counted.
+            per_run = name == "default" and d >= PER_RUN_FROM
+            gflops = None if per_run else sps * kept * flops_per_update(d) / 1e9
             ratio = "" if ref is None or name != "exact" else f"{sps / ref:8.1f}x"
             rows.append((d, name, len(x), sps, kept, gflops, ratio))
         if ref is not None:
@@ -109,7 +116,9 @@ def main() -> None:
         print(f"{d:>3}  {name:<24} {n:>7} {sps:>12,.0f} {kept:>9.1f} {g:>8} {pct:>7} {ratio:>9}")
     print(
         f"\npeak assumed: {args.peak_gflops} GFLOP/s (one core, FP64); "
-        "'vs PyPI' compares exact modes on the same series (both keep every run length)."
+        "'vs PyPI' compares exact modes on the same series (both keep every run length).\n"
+        f"default mode from d = {PER_RUN_FROM}: runs stored one by one, the young ones in low "
+        "rank (O(n d) each), so no GFLOP/s is given."
     )
 
 

@@ -144,6 +144,117 @@ fn fused_kernel_matches_naive_predictive() {
     }
 }
 
+/// A prior with correlated channels and a non-zero mean, so that whitening is a real solve.
+fn correlated_prior(d: usize) -> NiwPrior {
+    let mut scale = vec![0.0; d * d];
+    for i in 0..d {
+        for j in 0..d {
+            let gap = i.abs_diff(j) as f64;
+            scale[i * d + j] = if i == j {
+                1.0 + 0.05 * i as f64
+            } else {
+                0.3 / (1.0 + gap)
+            };
+        }
+    }
+    let mean = (0..d).map(|i| 0.1 * (i % 3) as f64 - 0.1).collect();
+    NiwPrior::new(mean, 0.4, 2.0 * d as f64 + 2.0, scale).unwrap()
+}
+
+/// The per-run layout a pruning detector uses from 16 dimensions on (young runs in whitened
+/// low rank, promoted at 8 observations into a factor of their own, rows in registers up to
+/// 64 dimensions and in memory beyond) gives the exact predictive: two runs, one restarting
+/// inside a pass, through 30 frames, against the direct O(d^3) evaluation.
+#[test]
+fn per_run_layout_matches_naive_predictive() {
+    use manigraph_core::bocpd::{ConjugateModel, LANES, Lanes};
+    for (d, prior) in [
+        (17, correlated_prior(17)),
+        (40, NiwPrior::default_for(40).unwrap()),
+        (70, correlated_prior(70)),
+    ] {
+        let mut model = NiwModel::new(prior.clone());
+        model.expect_few_runs(true);
+        let (data, _) = piecewise(d, &[30], 0.0, 1.0, 3);
+        let rows: Vec<&[f64]> = data.chunks(d).collect();
+        let mut block = vec![Lanes::ZERO; model.block_len()];
+        for lane in 0..LANES {
+            model.write_prior(&mut block, lane);
+        }
+        let mut out = [[0.0; LANES]];
+        for n in 0..rows.len() {
+            let mut counts = [None; LANES];
+            counts[0] = Some(n);
+            if n >= 1 {
+                counts[5] = Some(n - 1);
+            }
+            let fresh = if n == 0 {
+                Some(0)
+            } else {
+                (n == 1).then_some(5)
+            };
+            let frame = FrameLanes { counts, fresh };
+            model.predict_and_absorb(&mut block, &[frame], rows[n], &mut out);
+            let naive = naive_log_predictive(&prior, &rows[..n], rows[n]);
+            let tol = 1e-9 * naive.abs().max(1.0);
+            assert!(
+                (out[0][0] - naive).abs() < tol,
+                "d {d}, n {n}: {} vs {naive}",
+                out[0][0]
+            );
+            if n >= 1 {
+                let naive = naive_log_predictive(&prior, &rows[1..n], rows[n]);
+                assert!((out[0][5] - naive).abs() < tol, "d {d}, lane 5, n {n}");
+            }
+        }
+    }
+}
+
+/// Default mode (the per-run layout) and the lane layout under the same pruning (a cap that
+/// never binds keeps the lanes) give the same posterior at every step, and the same
+/// segmentation, through changes that keep several runs mature at once.
+#[test]
+fn per_run_layout_agrees_with_the_lane_layout() {
+    for (d, prior) in [
+        (20, correlated_prior(20)),
+        (50, NiwPrior::default_for(50).unwrap()),
+        (70, NiwPrior::default_for(70).unwrap()),
+    ] {
+        let (data, _) = piecewise(d, &[40, 9, 30, 60, 12, 50], 0.6, 0.3, 17);
+        let lanes_too = BocpdOptions {
+            max_run_lengths: Some(1_000_000),
+            ..Default::default()
+        };
+        assert!(BocpdOptions::default().keeps_few_runs() && !lanes_too.keeps_few_runs());
+        let mut per_run =
+            Bocpd::new(NiwModel::new(prior.clone()), BocpdOptions::default()).unwrap();
+        let mut lanes = Bocpd::new(NiwModel::new(prior.clone()), lanes_too).unwrap();
+        let mut most = 0;
+        for (t, x) in data.chunks(d).enumerate() {
+            let (a, b) = (per_run.update(x).unwrap(), lanes.update(x).unwrap());
+            assert_eq!(a.changepoint, b.changepoint, "d {d}, frame {t}");
+            assert_eq!(a.map_run_length, b.map_run_length, "d {d}, frame {t}");
+            let (pa, pb) = (
+                per_run.run_length_distribution(),
+                lanes.run_length_distribution(),
+            );
+            assert_eq!(pa.len(), pb.len(), "d {d}, frame {t}");
+            for ((ra, ma), (rb, mb)) in pa.iter().zip(&pb) {
+                assert_eq!(ra, rb, "d {d}, frame {t}");
+                assert!(
+                    (ma - mb).abs() < 1e-9,
+                    "d {d}, frame {t}, r {ra}: {ma} vs {mb}"
+                );
+            }
+            most = most.max(pa.iter().filter(|(r, _)| *r >= 8).count());
+        }
+        assert!(most >= 2, "d {d}: the series never kept two promoted runs");
+        let (sa, sb) = (per_run.run(&data).unwrap(), lanes.run(&data).unwrap());
+        assert_eq!(sa.changepoints, sb.changepoints, "d {d}");
+        assert!(!sa.changepoints.is_empty(), "d {d}");
+    }
+}
+
 #[test]
 fn recovers_mean_changes_at_d50_without_false_positives() {
     let (data, truth) = piecewise(50, &[120, 80, 150, 60, 100], 0.5, 0.3, 11);

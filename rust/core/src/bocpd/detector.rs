@@ -73,6 +73,14 @@ impl Default for BocpdOptions {
 }
 
 impl BocpdOptions {
+    /// Whether the posterior stays short: pruned by mass, with no cap beyond two blocks. The
+    /// model may then store runs one by one (`ConjugateModel::expect_few_runs`).
+    pub fn keeps_few_runs(&self) -> bool {
+        !self.exact
+            && self.prune_below > 0.0
+            && self.max_run_lengths.is_none_or(|cap| cap <= 2 * LANES)
+    }
+
     pub fn validate(&self) -> Result<()> {
         if !(self.hazard > 0.0 && self.hazard < 1.0) {
             return Err(Error::invalid(
@@ -174,8 +182,9 @@ pub struct Bocpd<M> {
 }
 
 impl<M: ConjugateModel + Clone> Bocpd<M> {
-    pub fn new(model: M, options: BocpdOptions) -> Result<Self> {
+    pub fn new(mut model: M, options: BocpdOptions) -> Result<Self> {
         options.validate()?;
+        model.expect_few_runs(options.keeps_few_runs());
         Ok(Self {
             model,
             log_hazard: options.hazard.ln(),
@@ -585,8 +594,15 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
         let d = self.model.dim();
         check_rows("X", "the series (no frames)", data, d, false)?;
         let rows = data.len() / d;
-        for (row, x) in data.chunks_exact(d).enumerate() {
-            self.check_frame(x, row)?;
+        // One branch-free pass (false for NaN too) finds whether anything is wrong; only then
+        // are the frames checked one by one, for the error that names the place.
+        let in_range = data
+            .iter()
+            .fold(0usize, |n, v| n + usize::from(v.abs() <= MAX_ABS_VALUE));
+        if in_range != data.len() {
+            for (row, x) in data.chunks_exact(d).enumerate() {
+                self.check_frame(x, row)?;
+            }
         }
         Ok(rows)
     }

@@ -4,6 +4,7 @@
 mod detector;
 mod model;
 mod niw;
+mod niw_per_run;
 mod normal_gamma;
 mod simd;
 

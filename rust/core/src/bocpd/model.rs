@@ -84,6 +84,10 @@ pub trait ConjugateModel: Send {
             e.0[lane] = *v;
         }
     }
+    /// Told by the detector, before it stores any run, whether it keeps few runs at a time
+    /// (it prunes, with no large cap): a model may then store each run on its own rather than
+    /// across a block's lanes, and must read its blocks that way from then on.
+    fn expect_few_runs(&mut self, _few: bool) {}
     /// How many frames the detector should hand [`Self::predict_and_absorb`] at once, at
     /// most: a model whose blocks fit in L1 gains nothing from more than one.
     fn frames_per_call(&self) -> usize {

@@ -15,11 +15,16 @@
 //! new column is `t_k (b_k L[:, k] + z_k w)` with `t_k = 1/sqrt(b_k b_{k+1})`, so storing
 //! `b_k L[:, k] + z_k w` and `s_k = t_k` takes the square root and the division off the serial
 //! column recurrence (they wait for nothing later and overlap the next columns).
+//!
+//! This layout, runs across a block's lanes, serves the exact and capped modes, which keep
+//! many runs. A detector that keeps few (the pruned default) gets each run stored on its own
+//! from 16 dimensions on: `niw_per_run`.
 
 use crate::error::{Error, Result, check_finite};
 use crate::special::ln_gamma;
 
 use super::model::{ConjugateModel, FrameLanes, LANES, Lanes, Simd, detect_simd};
+use super::niw_per_run::PerRun;
 use super::simd::{self, Vector};
 
 /// Normal-Inverse-Wishart prior `NIW(mean, kappa, dof, scale)` over a d-dimensional mean and
@@ -168,6 +173,9 @@ pub struct NiwModel {
     /// partial forward solves.
     scratch: Vec<Lanes>,
     simd: Simd,
+    /// Set when the detector keeps few runs: each run stored on its own (see `niw_per_run`)
+    /// instead of across a block's lanes.
+    per_run: Option<Box<PerRun>>,
 }
 
 impl NiwModel {
@@ -199,6 +207,7 @@ impl NiwModel {
             log_const: Vec::new(),
             scratch: vec![Lanes::ZERO; d],
             simd: detect_simd(),
+            per_run: None,
         }
     }
 
@@ -231,6 +240,13 @@ impl NiwModel {
     }
 }
 
+/// A block's memory as doubles: `Lanes` is `repr(C)` over `[f64; LANES]`.
+pub(super) fn as_doubles(block: &mut [Lanes]) -> &mut [f64] {
+    // SAFETY: `Lanes` is `repr(C, align(64))` around `[f64; LANES]`, 64 bytes with no padding,
+    // so a slice of them is `LANES` times as many contiguous, initialised doubles.
+    unsafe { std::slice::from_raw_parts_mut(block.as_mut_ptr().cast::<f64>(), block.len() * LANES) }
+}
+
 fn slot_len(d: usize) -> usize {
     3 * d + 1 + d * (d + 1) / 2
 }
@@ -241,14 +257,38 @@ impl ConjugateModel for NiwModel {
     }
 
     fn block_len(&self) -> usize {
-        slot_len(self.prior.dim())
+        match &self.per_run {
+            Some(per_run) => per_run.block_len(),
+            None => slot_len(self.prior.dim()),
+        }
     }
 
     fn prior_slot(&self) -> &[f64] {
         &self.prior_slot
     }
 
+    fn write_prior(&self, block: &mut [Lanes], lane: usize) {
+        match &self.per_run {
+            Some(per_run) => per_run.write_prior(block, lane),
+            None => {
+                for (e, v) in block.iter_mut().zip(&self.prior_slot) {
+                    e.0[lane] = *v;
+                }
+            }
+        }
+    }
+
+    fn expect_few_runs(&mut self, few: bool) {
+        let d = self.prior.dim();
+        self.per_run = (few && PerRun::worth_it(d))
+            .then(|| Box::new(PerRun::new(d, self.prior.kappa, &self.prior_slot)));
+    }
+
     fn frames_per_call(&self) -> usize {
+        if self.per_run.is_some() {
+            // Each run's statistics are touched once per frame, and only its own.
+            return 1;
+        }
         // Beyond a third of L1, a block is worth keeping in cache for several frames; below,
         // it stays there anyway and the chunk's bookkeeping would be the only change.
         if self.block_len() * std::mem::size_of::<Lanes>() > 16 * 1024 {
@@ -266,6 +306,20 @@ impl ConjugateModel for NiwModel {
         out: &mut [[f64; LANES]],
     ) {
         let d = self.prior.dim();
+        if let Some(mut per_run) = self.per_run.take() {
+            for (f, frame) in frames.iter().enumerate() {
+                let (mut before, mut u) = ([0.0; LANES], [0.0; LANES]);
+                let x = &xs[f * d..(f + 1) * d];
+                per_run.frame(self.simd, block, frame, x, &mut before, &mut u);
+                for (lane, n) in frame.counts.iter().enumerate() {
+                    if let Some(n) = *n {
+                        out[f][lane] = self.log_predictive(n, before[lane], u[lane]);
+                    }
+                }
+            }
+            self.per_run = Some(per_run);
+            return;
+        }
         let mut f = 0;
         while f < frames.len() {
             let (fr, xs, out) = (&frames[f..], &xs[f * d..], &mut out[f..]);

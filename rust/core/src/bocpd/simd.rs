@@ -19,6 +19,14 @@ pub trait Vector: Copy {
     unsafe fn sqrt(self) -> Self;
     /// `self` with lane `lane` replaced by `v`.
     unsafe fn with_lane(self, lane: usize, v: f64) -> Self;
+    /// Lane `lane` in every lane.
+    unsafe fn broadcast_lane(self, lane: usize) -> Self;
+    /// `self` with the lanes below `lane` taken from `old`.
+    unsafe fn keep_below(self, lane: usize, old: Self) -> Self;
+    /// Lane 0.
+    unsafe fn first(self) -> f64;
+    /// The sum of the lanes.
+    unsafe fn sum(self) -> f64;
 }
 
 /// The portable fallback.
@@ -87,6 +95,25 @@ impl Vector for Portable {
         out[lane] = v;
         Portable(out)
     }
+    #[inline(always)]
+    unsafe fn broadcast_lane(self, lane: usize) -> Self {
+        Portable([self.0[lane]; LANES])
+    }
+    #[inline(always)]
+    unsafe fn keep_below(self, lane: usize, old: Self) -> Self {
+        let mut out = self.0;
+        out[..lane].copy_from_slice(&old.0[..lane]);
+        Portable(out)
+    }
+    #[inline(always)]
+    unsafe fn first(self) -> f64 {
+        self.0[0]
+    }
+    #[inline(always)]
+    unsafe fn sum(self) -> f64 {
+        let a = self.0;
+        ((a[0] + a[4]) + (a[2] + a[6])) + ((a[1] + a[5]) + (a[3] + a[7]))
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -137,6 +164,41 @@ mod x86 {
         #[inline(always)]
         unsafe fn with_lane(self, lane: usize, v: f64) -> Self {
             unsafe { Avx512(_mm512_mask_mov_pd(self.0, 1 << lane, _mm512_set1_pd(v))) }
+        }
+        #[inline(always)]
+        unsafe fn broadcast_lane(self, lane: usize) -> Self {
+            unsafe {
+                Avx512(_mm512_permutexvar_pd(
+                    _mm512_set1_epi64(lane as i64),
+                    self.0,
+                ))
+            }
+        }
+        #[inline(always)]
+        unsafe fn keep_below(self, lane: usize, old: Self) -> Self {
+            unsafe {
+                Avx512(_mm512_mask_mov_pd(
+                    self.0,
+                    ((1u32 << lane) - 1) as u8,
+                    old.0,
+                ))
+            }
+        }
+        #[inline(always)]
+        unsafe fn first(self) -> f64 {
+            unsafe { _mm512_cvtsd_f64(self.0) }
+        }
+        #[inline(always)]
+        unsafe fn sum(self) -> f64 {
+            // The portable order: halves, then quarters, then the pair.
+            unsafe {
+                let h = _mm256_add_pd(
+                    _mm512_castpd512_pd256(self.0),
+                    _mm512_extractf64x4_pd(self.0, 1),
+                );
+                let q = _mm_add_pd(_mm256_castpd256_pd128(h), _mm256_extractf128_pd(h, 1));
+                _mm_cvtsd_f64(q) + _mm_cvtsd_f64(_mm_unpackhi_pd(q, q))
+            }
         }
     }
 
@@ -203,6 +265,44 @@ mod x86 {
                     _mm256_loadu_pd(out.as_ptr()),
                     _mm256_loadu_pd(out.as_ptr().add(4)),
                 )
+            }
+        }
+        #[inline(always)]
+        unsafe fn broadcast_lane(self, lane: usize) -> Self {
+            unsafe {
+                let half = if lane < 4 { self.0 } else { self.1 };
+                let i = 2 * (lane % 4) as i32;
+                let idx = _mm256_setr_epi32(i, i + 1, i, i + 1, i, i + 1, i, i + 1);
+                let b = _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(half), idx));
+                Avx2(b, b)
+            }
+        }
+        #[inline(always)]
+        unsafe fn keep_below(self, lane: usize, old: Self) -> Self {
+            let (mut out, mut kept) = ([0.0f64; 8], [0.0f64; 8]);
+            unsafe {
+                _mm256_storeu_pd(out.as_mut_ptr(), self.0);
+                _mm256_storeu_pd(out.as_mut_ptr().add(4), self.1);
+                _mm256_storeu_pd(kept.as_mut_ptr(), old.0);
+                _mm256_storeu_pd(kept.as_mut_ptr().add(4), old.1);
+                out[..lane].copy_from_slice(&kept[..lane]);
+                Avx2(
+                    _mm256_loadu_pd(out.as_ptr()),
+                    _mm256_loadu_pd(out.as_ptr().add(4)),
+                )
+            }
+        }
+        #[inline(always)]
+        unsafe fn first(self) -> f64 {
+            unsafe { _mm256_cvtsd_f64(self.0) }
+        }
+        #[inline(always)]
+        unsafe fn sum(self) -> f64 {
+            // The portable order: halves, then quarters, then the pair.
+            unsafe {
+                let h = _mm256_add_pd(self.0, self.1);
+                let q = _mm_add_pd(_mm256_castpd256_pd128(h), _mm256_extractf128_pd(h, 1));
+                _mm_cvtsd_f64(q) + _mm_cvtsd_f64(_mm_unpackhi_pd(q, q))
             }
         }
     }
