@@ -376,7 +376,7 @@ unsafe fn young_step_of<V: Vector>(
 ///
 /// # Safety
 /// The CPU must support `V`'s instructions.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 unsafe fn young_step<V: Vector, const N: usize>(
     slot: &mut [Lanes],
     layout: YoungLayout,
@@ -619,11 +619,15 @@ unsafe fn column<V: Vector>(
     }
 }
 
-/// [`rank_one`] with `w` in `W` registers; returns the factor and `b_d`.
+/// [`rank_one`] with `w` in `W` registers; returns `b_d`.
+///
+/// Inlined (into the instruction set's wrapper, which the vectors need) only in optimised
+/// builds: unoptimised, the one function all counts and chunk groups would inline into keeps
+/// every one's locals apart and overflows a test thread's stack.
 ///
 /// # Safety
 /// The CPU must support `V`'s instructions.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 unsafe fn in_registers<V: Vector, const W: usize>(
     f: &mut Factor,
     w: &[Lanes],
@@ -655,7 +659,7 @@ unsafe fn in_registers<V: Vector, const W: usize>(
 ///
 /// # Safety
 /// The CPU must support `V`'s instructions.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 unsafe fn group<V: Vector, const W: usize, const J0: usize>(
     f: &mut Factor,
     reg: &mut [V; W],
@@ -695,7 +699,7 @@ unsafe fn group<V: Vector, const W: usize, const J0: usize>(
 }
 
 /// [`rank_one`] with `w` in memory (beyond 64 dimensions), the same arithmetic as
-/// [`in_registers`]; returns the factor and `b_d`.
+/// [`in_registers`]; returns `b_d`.
 ///
 /// # Safety
 /// The CPU must support `V`'s instructions.
