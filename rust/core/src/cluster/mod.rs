@@ -5,4 +5,4 @@ mod krylov;
 mod spectral;
 
 pub use kmeans::{canonical, kmeans};
-pub use spectral::{SpectralOptions, SpectralResult, spectral_clustering};
+pub use spectral::{SpectralOptions, SpectralResult, kernel_width, spectral_clustering};

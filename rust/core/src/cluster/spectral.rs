@@ -190,6 +190,49 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 /// Clusters `n` points of `dim` coordinates (row-major).
+/// The kernel width `spectral_clustering` uses when `options.sigma` is None (see
+/// `SpectralOptions::sigma`), or `options.sigma`. Zero when all points coincide.
+pub fn kernel_width(points: &[f64], dim: usize, options: &SpectralOptions) -> Result<f64> {
+    check_rows("X", "the point set", points, dim, true)?;
+    if let Some(s) = options.sigma {
+        return Ok(s);
+    }
+    let n = points.len() / dim;
+    let d2 = squared_distances(points, dim);
+    if d2.iter().all(|&v| v == 0.0) {
+        return Ok(0.0);
+    }
+    let distances = || -> Vec<f64> {
+        (0..n)
+            .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+            .map(|(i, j)| d2[i * n + j].sqrt())
+            .collect()
+    };
+    Ok(default_width(&d2, n, options.sigma_floor, distances))
+}
+
+/// The local-scale kernel width with its optional floor (`SpectralOptions::sigma`);
+/// `distances` gives the pairwise distances, built only when needed.
+fn default_width(
+    d2: &[f64],
+    n: usize,
+    sigma_floor: Option<f64>,
+    distances: impl Fn() -> Vec<f64>,
+) -> f64 {
+    let m = median(knn_distances(d2, n, neighbour_for_scale(n).min(n - 1)));
+    let all = (m <= 0.0 || sigma_floor.is_some()).then(distances);
+    let local = if m > 0.0 {
+        m
+    } else {
+        let all = all.as_deref().expect("built when m is 0");
+        median(all.iter().copied().filter(|v| *v > 0.0).collect())
+    };
+    match (sigma_floor, all) {
+        (Some(f), Some(all)) => local.max(f * median(all)),
+        _ => local,
+    }
+}
+
 pub fn spectral_clustering(
     points: &[f64],
     dim: usize,
@@ -245,20 +288,9 @@ pub fn spectral_clustering(
             }),
         };
     }
-    let sigma = options.sigma.unwrap_or_else(|| {
-        let m = median(knn_distances(&d2, n, neighbour_for_scale(n).min(n - 1)));
-        let all = (m <= 0.0 || options.sigma_floor.is_some()).then(distances);
-        let local = if m > 0.0 {
-            m
-        } else {
-            let all = all.as_deref().expect("built when m is 0");
-            median(all.iter().copied().filter(|v| *v > 0.0).collect())
-        };
-        match (options.sigma_floor, all) {
-            (Some(f), Some(all)) => local.max(f * median(all)),
-            _ => local,
-        }
-    });
+    let sigma = options
+        .sigma
+        .unwrap_or_else(|| default_width(&d2, n, options.sigma_floor, distances));
     let scale = -0.5 / (sigma * sigma);
     clear_upper_vector_state();
     let mut affinity = d2;

@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::cluster::{SpectralOptions, spectral_clustering};
+use crate::cluster::{SpectralOptions, kernel_width, spectral_clustering};
 use crate::error::{Error, Result, check_finite};
 
 /// What the replay protocol knows about one exploration: the skill it followed and whether
@@ -121,8 +121,93 @@ fn check_features(features: &[f64], dim: usize, rows: usize) -> Result<()> {
     check_finite("features", features, dim, 0)
 }
 
+/// Explorations with (next to) no affinity to any other at kernel width `sigma` (a replay
+/// that knocked the object over, say), if there are any and at least two others.
+fn isolated_points(z: &[f64], dim: usize, sigma: f64) -> Option<Vec<bool>> {
+    if sigma <= 0.0 {
+        return None;
+    }
+    let n = z.len() / dim;
+    let scale = -0.5 / (sigma * sigma);
+    let degree: Vec<f64> = z
+        .chunks(dim)
+        .enumerate()
+        .map(|(i, a)| {
+            z.chunks(dim)
+                .enumerate()
+                .filter(|(j, _)| *j != i)
+                .map(|(_, b)| {
+                    let d2: f64 = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum();
+                    (scale * d2).exp()
+                })
+                .sum()
+        })
+        .collect();
+    let mut sorted = degree.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median = sorted[n / 2];
+    let isolated: Vec<bool> = degree.iter().map(|&g| g <= ISOLATED * median).collect();
+    let count = isolated.iter().filter(|&&i| i).count();
+    (count > 0 && count + 2 <= n).then_some(isolated)
+}
+
+/// An exploration whose affinity to all others sums to at most this share of the median
+/// exploration's is isolated.
+const ISOLATED: f64 = 1e-9;
+
+/// Modes with the isolated explorations set apart: each one a mode of its own, the eigengap
+/// and k-means run on the rest (with the same kernel width). Left in, each isolated point adds
+/// a near-zero eigenvalue, so the eigengap counts it as a state, yet k-means on the embedding
+/// can spend the real states' clusters elsewhere and merge two of them (on a grasp run, the
+/// placed cylinder's pinch with the empty hand). Returns the number of modes, the labels (the
+/// rest's modes first) and the rest's spectrum.
+fn set_isolated_apart(
+    z: &[f64],
+    dim: usize,
+    isolated: &[bool],
+    sigma: f64,
+    spectral: &SpectralOptions,
+) -> Result<(usize, Vec<usize>, Vec<f64>)> {
+    let rest: Vec<f64> = z
+        .chunks(dim)
+        .zip(isolated)
+        .filter(|(_, i)| !**i)
+        .flat_map(|(row, _)| row.iter().copied())
+        .collect();
+    let n_rest = rest.len() / dim;
+    let apart = isolated.len() - n_rest;
+    let max = spectral.max_clusters.saturating_sub(apart).clamp(1, n_rest);
+    let inner = spectral_clustering(
+        &rest,
+        dim,
+        &SpectralOptions {
+            sigma: Some(sigma),
+            min_clusters: spectral.min_clusters.min(max),
+            max_clusters: max,
+            ..spectral.clone()
+        },
+    )?;
+    let mut next = inner.n_clusters;
+    let mut inner_labels = inner.labels.iter().copied();
+    let labels = isolated
+        .iter()
+        .map(|&i| {
+            if i {
+                next += 1;
+                next - 1
+            } else {
+                inner_labels
+                    .next()
+                    .expect("one label per point of the rest")
+            }
+        })
+        .collect();
+    Ok((next, labels, inner.eigenvalues))
+}
+
 /// Clusters exploration features (row-major `n x dim`) into modes and labels them success or
-/// failure from the skills' nominal executions.
+/// failure from the skills' nominal executions. Explorations isolated from all others become
+/// modes of their own, apart from the eigengap's count (see `set_isolated_apart`).
 pub fn discover_modes(
     features: &[f64],
     dim: usize,
@@ -140,20 +225,28 @@ pub fn discover_modes(
     }
     let z = standardise(features, dim);
     let max = options.max_modes.min(explorations.len()).max(1);
-    let clustering = spectral_clustering(
-        &z,
-        dim,
-        &SpectralOptions {
-            n_clusters: options.n_modes,
-            min_clusters: max.min(2),
-            max_clusters: max,
-            seed: options.seed,
-            sigma_floor: Some(MODE_SIGMA_FLOOR),
-            ..SpectralOptions::default()
-        },
-    )?;
-    let k = clustering.n_clusters;
-    let labels = clustering.labels;
+    let spectral = SpectralOptions {
+        n_clusters: options.n_modes,
+        min_clusters: max.min(2),
+        max_clusters: max,
+        seed: options.seed,
+        sigma_floor: Some(MODE_SIGMA_FLOOR),
+        ..SpectralOptions::default()
+    };
+    let isolated = match options.n_modes {
+        None => {
+            let sigma = kernel_width(&z, dim, &spectral)?;
+            isolated_points(&z, dim, sigma).map(|i| (i, sigma))
+        }
+        Some(_) => None,
+    };
+    let (k, labels, eigenvalues) = match isolated {
+        Some((isolated, sigma)) => set_isolated_apart(&z, dim, &isolated, sigma, &spectral)?,
+        None => {
+            let c = spectral_clustering(&z, dim, &spectral)?;
+            (c.n_clusters, c.labels, c.eigenvalues)
+        }
+    };
     let mut success_mode = vec![None; n_skills];
     let mut failure_modes = vec![Vec::new(); n_skills];
     for (skill, success) in success_mode.iter_mut().enumerate() {
@@ -208,7 +301,7 @@ pub fn discover_modes(
         labels,
         success_mode,
         failure_modes,
-        eigenvalues: clustering.eigenvalues,
+        eigenvalues,
     })
 }
 
@@ -511,6 +604,57 @@ mod tests {
                     .collect::<Vec<_>>()
             })
             .collect()
+    }
+
+    /// Explorations isolated from all others (three replays gone far astray) become modes of
+    /// their own, and the states among the rest are found as they would be without them: here
+    /// a small state beside a large one (the placed cylinder's pinch beside the empty hand on
+    /// a grasp run) keeps its own mode instead of being merged into the large one.
+    #[test]
+    fn isolated_explorations_are_set_apart() {
+        let mut rng = SplitMix64::new(5);
+        let states: [(&[f64], usize); 4] = [
+            (&[0.0, 0.0, 0.0], 30),
+            (&[1.2, 0.0, 0.0], 6),
+            (&[0.0, 4.0, 0.0], 6),
+            (&[0.0, 0.0, 4.0], 6),
+        ];
+        let mut f = Vec::new();
+        for (centre, n) in states {
+            f.extend(cloud(centre, n, &mut rng));
+        }
+        let strays: [[f64; 3]; 3] = [[60.0, 0.0, 0.0], [0.0, -60.0, 0.0], [-40.0, 40.0, 40.0]];
+        for stray in &strays {
+            f.extend(stray);
+        }
+        let n = f.len() / 3;
+        let ex: Vec<Exploration> = (0..n)
+            .map(|i| Exploration {
+                skill: 0,
+                nominal: i < 30,
+            })
+            .collect();
+        let set = discover_modes(&f, 3, &ex, 1, &ModeOptions::default()).unwrap();
+        let support: Vec<usize> = set.modes.iter().map(|m| m.support).collect();
+        assert_eq!(
+            support,
+            vec![30, 6, 6, 6, 1, 1, 1],
+            "labels {:?}",
+            set.labels
+        );
+        // Each state's explorations share one mode, and no two states share one.
+        let mut seen = Vec::new();
+        let mut start = 0;
+        for (_, count) in states {
+            let label = set.labels[start];
+            assert!(set.labels[start..start + count].iter().all(|&l| l == label));
+            assert!(!seen.contains(&label));
+            seen.push(label);
+            start += count;
+        }
+        // Without isolated explorations nothing is set apart.
+        let set = discover_modes(&f[..3 * 48], 3, &ex[..48], 1, &ModeOptions::default()).unwrap();
+        assert_eq!(set.modes.len(), 4);
     }
 
     #[test]

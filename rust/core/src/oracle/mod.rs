@@ -526,16 +526,30 @@ impl Oracle {
     /// the peg drops straight into the hole). Not ahead into a mode that shows no progress:
     /// how `skill` itself fails, or the success of a skill at or before it. The grasp ends as
     /// it starts, the hand empty beside the cylinder on the table: a recovery that lets go of
-    /// the cylinder would otherwise have "skipped ahead" to the release.
+    /// the cylinder would otherwise have "skipped ahead" to the release. Nor to a skill whose
+    /// success is a failure mode of a skill between (PPO learned to knock the off-centre
+    /// cylinder over and retreat: the retreat's success, and the lift's failure).
     fn success_of(&self, skill: usize, mode: usize) -> Option<usize> {
         let n = self.graph.skills.num_skills();
         let no_progress = self.graph.failure_modes[skill].contains(&mode)
             || (0..n).any(|s| {
                 self.graph.success_mode[s] == Some(mode) && self.reach[s][skill].is_some()
             });
+        // Nor ahead to a skill whose success is how a skill on the way there fails: the
+        // grasp's retreat ends with the hand empty, as a lift that drops the cylinder does.
+        let failed_on_the_way = |target: usize| {
+            (0..n).any(|t| {
+                t != target
+                    && self.reach[skill][t].is_some()
+                    && self.reach[t][target].is_some()
+                    && self.graph.failure_modes[t].contains(&mode)
+            })
+        };
         (0..n)
             .filter(|&s| self.graph.success_mode[s] == Some(mode))
-            .filter(|&s| s == skill || (self.config.skip_ahead && !no_progress))
+            .filter(|&s| {
+                s == skill || (self.config.skip_ahead && !no_progress && !failed_on_the_way(s))
+            })
             .filter_map(|s| self.reach[skill][s].map(|d| (d, s)))
             .min()
             .map(|(_, s)| s)
@@ -907,6 +921,39 @@ mod tests {
             saw_failure |= j.failure;
         }
         assert!(saw_failure);
+    }
+
+    #[test]
+    fn skipping_ahead_never_lands_where_a_skill_on_the_way_fails() {
+        // Four skills; a perturbed third one ends where the fourth one succeeds (the grasp's
+        // lift that drops the cylinder, the retreat that leaves it). From the second skill,
+        // that state must not read as having skipped ahead to the fourth's success.
+        let g = chain(&[1.0, 2.0, 3.0, 0.0], &[(2, 0.0)], 4);
+        let mut order = vec![g.skills.start_skill()];
+        for _ in 0..3 {
+            let last = *order.last().unwrap();
+            order.push(g.skills.next_skills(last).unwrap()[0].0);
+        }
+        let dropped = g.success_mode[order[3]].unwrap();
+        assert!(g.failure_modes[order[2]].contains(&dropped));
+        assert!(
+            order[..3]
+                .iter()
+                .all(|&s| g.success_mode[s] != Some(dropped))
+        );
+        let mut o = skipping_oracle(g, order[1]);
+        let mut rng = SplitMix64::new(7);
+        for _ in 0..10 {
+            let j = o.step(&batch(&[0.0], 5, &mut rng), 5).unwrap().remove(0);
+            assert!(!j.terminated && !j.success && j.terms.success == 0.0);
+        }
+        // Its own success still counts.
+        let mut done = false;
+        for _ in 0..20 {
+            let j = o.step(&batch(&[2.0], 5, &mut rng), 5).unwrap().remove(0);
+            done |= j.terminated && j.success;
+        }
+        assert!(done);
     }
 
     #[test]
