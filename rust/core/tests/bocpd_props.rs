@@ -100,9 +100,19 @@ fn naive_log_predictive(prior: &NiwPrior, run: &[&[f64]], x: &[f64]) -> f64 {
         - 0.5 * (v + df) * (q / v).ln_1p()
 }
 
+/// A block of the model's layout with every lane at the prior.
+fn prior_block(model: &NiwModel) -> Vec<manigraph_core::bocpd::Lanes> {
+    use manigraph_core::bocpd::{ConjugateModel, LANES, Lanes};
+    let mut block = vec![Lanes::ZERO; model.block_len()];
+    for lane in 0..LANES {
+        model.write_prior(&mut block, lane);
+    }
+    block
+}
+
 #[test]
 fn fused_kernel_matches_naive_predictive() {
-    use manigraph_core::bocpd::{ConjugateModel, LANES, Lanes};
+    use manigraph_core::bocpd::{ConjugateModel, LANES};
     let d = 4;
     let mut scale = vec![0.0; d * d];
     for i in 0..d {
@@ -114,10 +124,7 @@ fn fused_kernel_matches_naive_predictive() {
     let mut model = NiwModel::new(prior.clone());
     let (data, _) = piecewise(d, &[30], 0.0, 1.0, 3);
     let rows: Vec<&[f64]> = data.chunks(d).collect();
-    let mut block = vec![Lanes::ZERO; model.block_len()];
-    for lane in 0..LANES {
-        model.write_prior(&mut block, lane);
-    }
+    let mut block = prior_block(&model);
     // Lane 0 holds a run from the first frame; lane 1 a run started one frame later.
     let mut out = [[0.0; LANES]];
     for n in 0..rows.len() {
@@ -167,7 +174,7 @@ fn correlated_prior(d: usize) -> NiwPrior {
 /// inside a pass, through 30 frames, against the direct O(d^3) evaluation.
 #[test]
 fn per_run_layout_matches_naive_predictive() {
-    use manigraph_core::bocpd::{ConjugateModel, LANES, Lanes};
+    use manigraph_core::bocpd::{ConjugateModel, LANES};
     for (d, prior) in [
         (17, correlated_prior(17)),
         (40, NiwPrior::default_for(40).unwrap()),
@@ -177,10 +184,7 @@ fn per_run_layout_matches_naive_predictive() {
         model.expect_few_runs(true);
         let (data, _) = piecewise(d, &[30], 0.0, 1.0, 3);
         let rows: Vec<&[f64]> = data.chunks(d).collect();
-        let mut block = vec![Lanes::ZERO; model.block_len()];
-        for lane in 0..LANES {
-            model.write_prior(&mut block, lane);
-        }
+        let mut block = prior_block(&model);
         let mut out = [[0.0; LANES]];
         for n in 0..rows.len() {
             let mut counts = [None; LANES];

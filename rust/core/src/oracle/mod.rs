@@ -929,11 +929,7 @@ mod tests {
         // lift that drops the cylinder, the retreat that leaves it). From the second skill,
         // that state must not read as having skipped ahead to the fourth's success.
         let g = chain(&[1.0, 2.0, 3.0, 0.0], &[(2, 0.0)], 4);
-        let mut order = vec![g.skills.start_skill()];
-        for _ in 0..3 {
-            let last = *order.last().unwrap();
-            order.push(g.skills.next_skills(last).unwrap()[0].0);
-        }
+        let order = chain_order(&g, 4);
         let dropped = g.success_mode[order[3]].unwrap();
         assert!(g.failure_modes[order[2]].contains(&dropped));
         assert!(
@@ -943,17 +939,9 @@ mod tests {
         );
         let mut o = skipping_oracle(g, order[1]);
         let mut rng = SplitMix64::new(7);
-        for _ in 0..10 {
-            let j = o.step(&batch(&[0.0], 5, &mut rng), 5).unwrap().remove(0);
-            assert!(!j.terminated && !j.success && j.terms.success == 0.0);
-        }
+        never_succeeds_at(&mut o, 0.0, &mut rng);
         // Its own success still counts.
-        let mut done = false;
-        for _ in 0..20 {
-            let j = o.step(&batch(&[2.0], 5, &mut rng), 5).unwrap().remove(0);
-            done |= j.terminated && j.success;
-        }
-        assert!(done);
+        assert!(succeeds_at(&mut o, 2.0, &mut rng));
     }
 
     #[test]
@@ -961,30 +949,44 @@ mod tests {
         // Free, pressed, free again (the grasp's reach, pinch, release): from the press, the
         // hand let go reads as the release's success, but it is where the task began.
         let g = chain(&[0.0, 2.0, 0.0], &[(1, 1.0)], 3);
-        let order: Vec<usize> = {
-            let start = g.skills.start_skill();
-            let next = g.skills.next_skills(start).unwrap()[0].0;
-            vec![start, next, g.skills.next_skills(next).unwrap()[0].0]
-        };
+        let order = chain_order(&g, 3);
         let free = g.success_mode[order[0]].unwrap();
         assert_eq!(g.success_mode[order[2]], Some(free));
         let mut o = skipping_oracle(g, order[1]);
         let mut rng = SplitMix64::new(5);
+        never_succeeds_at(&mut o, 0.0, &mut rng);
+        // Pressing again is the press's own success.
+        assert!(succeeds_at(&mut o, 2.0, &mut rng));
+    }
+
+    /// The first `n` skills of a chain built by `chain`, in order from the start.
+    fn chain_order(g: &ManipulationGraph, n: usize) -> Vec<usize> {
+        let mut order = vec![g.skills.start_skill()];
+        while order.len() < n {
+            let last = *order.last().unwrap();
+            order.push(g.skills.next_skills(last).unwrap()[0].0);
+        }
+        order
+    }
+
+    /// Ten steps at `level`: no success, no termination, nothing paid.
+    fn never_succeeds_at(o: &mut Oracle, level: f64, rng: &mut SplitMix64) {
         for _ in 0..10 {
-            let j = o.step(&batch(&[0.0], 5, &mut rng), 5).unwrap().remove(0);
+            let j = o.step(&batch(&[level], 5, rng), 5).unwrap().remove(0);
             assert!(!j.terminated && !j.success && j.terms.success == 0.0);
         }
-        // Pressing again is the press's own success.
-        let mut done = false;
+    }
+
+    /// Up to twenty steps at `level`: whether the episode ends, and ends in success.
+    fn succeeds_at(o: &mut Oracle, level: f64, rng: &mut SplitMix64) -> bool {
         for _ in 0..20 {
-            let j = o.step(&batch(&[2.0], 5, &mut rng), 5).unwrap().remove(0);
+            let j = o.step(&batch(&[level], 5, rng), 5).unwrap().remove(0);
             if j.terminated {
                 assert!(j.success);
-                done = true;
-                break;
+                return true;
             }
         }
-        assert!(done);
+        false
     }
 
     #[test]
