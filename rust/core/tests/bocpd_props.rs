@@ -110,9 +110,52 @@ fn prior_block(model: &NiwModel) -> Vec<manigraph_core::bocpd::Lanes> {
     block
 }
 
+/// Two runs of `model` through 30 frames against the direct O(d^3) predictive: one in lane 0
+/// from the first frame, one in lane `second` from the next, each starting over from the prior
+/// inside its first pass; `tol` is the tolerance at a given predictive.
+fn two_runs_match_naive(
+    model: &mut NiwModel,
+    prior: &NiwPrior,
+    second: usize,
+    tol: fn(f64) -> f64,
+) {
+    use manigraph_core::bocpd::{ConjugateModel, LANES};
+    let d = prior.dim();
+    let (data, _) = piecewise(d, &[30], 0.0, 1.0, 3);
+    let rows: Vec<&[f64]> = data.chunks(d).collect();
+    let mut block = prior_block(model);
+    let mut out = [[0.0; LANES]];
+    for n in 0..rows.len() {
+        let mut counts = [None; LANES];
+        counts[0] = Some(n);
+        if n >= 1 {
+            counts[second] = Some(n - 1);
+        }
+        let fresh = match n {
+            0 => Some(0),
+            1 => Some(second),
+            _ => None,
+        };
+        let frame = FrameLanes { counts, fresh };
+        model.predict_and_absorb(&mut block, &[frame], rows[n], &mut out);
+        let naive = naive_log_predictive(prior, &rows[..n], rows[n]);
+        assert!(
+            (out[0][0] - naive).abs() < tol(naive),
+            "d {d}, n {n}: {} vs {naive}",
+            out[0][0]
+        );
+        if n >= 1 {
+            let naive = naive_log_predictive(prior, &rows[1..n], rows[n]);
+            assert!(
+                (out[0][second] - naive).abs() < tol(naive),
+                "d {d}, lane {second}, n {n}"
+            );
+        }
+    }
+}
+
 #[test]
 fn fused_kernel_matches_naive_predictive() {
-    use manigraph_core::bocpd::{ConjugateModel, LANES};
     let d = 4;
     let mut scale = vec![0.0; d * d];
     for i in 0..d {
@@ -121,34 +164,7 @@ fn fused_kernel_matches_naive_predictive() {
         }
     }
     let prior = NiwPrior::new(vec![0.1, -0.2, 0.0, 0.3], 0.7, 7.5, scale).unwrap();
-    let mut model = NiwModel::new(prior.clone());
-    let (data, _) = piecewise(d, &[30], 0.0, 1.0, 3);
-    let rows: Vec<&[f64]> = data.chunks(d).collect();
-    let mut block = prior_block(&model);
-    // Lane 0 holds a run from the first frame; lane 1 a run started one frame later.
-    let mut out = [[0.0; LANES]];
-    for n in 0..rows.len() {
-        let mut counts = [None; LANES];
-        counts[0] = Some(n);
-        if n >= 1 {
-            counts[1] = Some(n - 1);
-        }
-        // Lane 1 restarts from the prior inside the pass at n = 1.
-        let fresh = (n == 1).then_some(1);
-        let frame = FrameLanes { counts, fresh };
-        model.predict_and_absorb(&mut block, &[frame], rows[n], &mut out);
-        let out = out[0];
-        let naive = naive_log_predictive(&prior, &rows[..n], rows[n]);
-        assert!(
-            (out[0] - naive).abs() < 1e-9,
-            "n = {n}: {} vs {naive}",
-            out[0]
-        );
-        if n >= 1 {
-            let naive1 = naive_log_predictive(&prior, &rows[1..n], rows[n]);
-            assert!((out[1] - naive1).abs() < 1e-9, "lane 1, n = {n}");
-        }
-    }
+    two_runs_match_naive(&mut NiwModel::new(prior.clone()), &prior, 1, |_| 1e-9);
 }
 
 /// A prior with correlated channels and a non-zero mean, so that whitening is a real solve.
@@ -174,43 +190,15 @@ fn correlated_prior(d: usize) -> NiwPrior {
 /// inside a pass, through 30 frames, against the direct O(d^3) evaluation.
 #[test]
 fn per_run_layout_matches_naive_predictive() {
-    use manigraph_core::bocpd::{ConjugateModel, LANES};
-    for (d, prior) in [
-        (17, correlated_prior(17)),
-        (40, NiwPrior::default_for(40).unwrap()),
-        (70, correlated_prior(70)),
+    use manigraph_core::bocpd::ConjugateModel;
+    for prior in [
+        correlated_prior(17),
+        NiwPrior::default_for(40).unwrap(),
+        correlated_prior(70),
     ] {
         let mut model = NiwModel::new(prior.clone());
         model.expect_few_runs(true);
-        let (data, _) = piecewise(d, &[30], 0.0, 1.0, 3);
-        let rows: Vec<&[f64]> = data.chunks(d).collect();
-        let mut block = prior_block(&model);
-        let mut out = [[0.0; LANES]];
-        for n in 0..rows.len() {
-            let mut counts = [None; LANES];
-            counts[0] = Some(n);
-            if n >= 1 {
-                counts[5] = Some(n - 1);
-            }
-            let fresh = if n == 0 {
-                Some(0)
-            } else {
-                (n == 1).then_some(5)
-            };
-            let frame = FrameLanes { counts, fresh };
-            model.predict_and_absorb(&mut block, &[frame], rows[n], &mut out);
-            let naive = naive_log_predictive(&prior, &rows[..n], rows[n]);
-            let tol = 1e-9 * naive.abs().max(1.0);
-            assert!(
-                (out[0][0] - naive).abs() < tol,
-                "d {d}, n {n}: {} vs {naive}",
-                out[0][0]
-            );
-            if n >= 1 {
-                let naive = naive_log_predictive(&prior, &rows[1..n], rows[n]);
-                assert!((out[0][5] - naive).abs() < tol, "d {d}, lane 5, n {n}");
-            }
-        }
+        two_runs_match_naive(&mut model, &prior, 5, |naive| 1e-9 * naive.abs().max(1.0));
     }
 }
 

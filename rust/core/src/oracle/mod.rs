@@ -899,6 +899,11 @@ mod tests {
             skip_ahead: true,
             ..OracleConfig::default()
         };
+        oracle_at(g, config, skill)
+    }
+
+    /// One environment of an oracle over `g`, reset at `skill`.
+    fn oracle_at(g: ManipulationGraph, config: OracleConfig, skill: usize) -> Oracle {
         let mut o = Oracle::new(g, config, 1).unwrap();
         o.reset(0, Some(skill)).unwrap();
         o
@@ -1022,9 +1027,7 @@ mod tests {
             verify: true,
             ..OracleConfig::default()
         };
-        let mut o = Oracle::new(g, config, 1).unwrap();
-        o.reset(0, Some(skill)).unwrap();
-        o
+        oracle_at(g, config, skill)
     }
 
     /// Steps frames of contact `level` until the oracle asks for a confirmation (at most 20
