@@ -1,5 +1,5 @@
 //! A profiling harness: one BOCPD configuration on a seeded piecewise series, for `perf record`.
-//! `cargo run --release --example profile_one -p manigraph-core -- D MODE ROWS` with MODE one of
+//! `cargo run --release --example profile_one -p manigraph-core -- D MODE ROWS [REPEATS]` with MODE one of
 //! default, exact, top40, top100, top400.
 use manigraph_core::bocpd::*;
 use rand::SeedableRng;
@@ -42,11 +42,14 @@ fn main() {
         data.extend(m.iter().map(|v| v + 0.2 * n.sample(&mut rng)));
     }
     let mut det = Bocpd::new(NiwModel::new(NiwPrior::default_for(d).unwrap()), opt).unwrap();
-    let t0 = std::time::Instant::now();
-    let s = det.run(&data).unwrap();
-    println!(
-        "{} samples/s kept {}",
-        rows as f64 / t0.elapsed().as_secs_f64(),
-        s.mean_run_lengths
-    );
+    let repeats: usize = a.get(4).map_or(1, |r| r.parse().unwrap());
+    for _ in 0..repeats {
+        let t0 = std::time::Instant::now();
+        let s = det.run(&data).unwrap();
+        println!(
+            "{} samples/s kept {}",
+            rows as f64 / t0.elapsed().as_secs_f64(),
+            s.mean_run_lengths
+        );
+    }
 }

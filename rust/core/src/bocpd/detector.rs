@@ -158,6 +158,9 @@ pub struct Bocpd<M> {
     options: BocpdOptions,
     log_hazard: f64,
     log_continue: f64,
+    /// `ln(prune_below)` and the decision threshold's log (None for the MAP rule), taken once.
+    log_prune_below: f64,
+    log_threshold: Option<f64>,
     /// Blocks of `LANES` runs; slot `s` is lane `s % LANES` of block `s / LANES`.
     arena: Vec<Lanes>,
     /// Per slot, the frame its run starts at (None: free).
@@ -189,6 +192,11 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
             model,
             log_hazard: options.hazard.ln(),
             log_continue: (-options.hazard).ln_1p(),
+            log_prune_below: options.prune_below.ln(),
+            log_threshold: match options.rule {
+                DecisionRule::Threshold(p) => Some(p.ln()),
+                DecisionRule::MapRunLength => None,
+            },
             options,
             arena: Vec::new(),
             slot_start: Vec::new(),
@@ -478,7 +486,7 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
             };
         }
         let mass_floor = if self.options.prune_below > 0.0 {
-            self.options.prune_below.ln().min(best)
+            self.log_prune_below.min(best)
         } else {
             f64::NEG_INFINITY
         };
@@ -539,10 +547,7 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
         let mut map: Option<&Run> = None;
         let mut winner: Option<(usize, f64)> = None;
         // Masses compared in logs: ln is monotone, and the threshold's log is taken once.
-        let log_threshold = match self.options.rule {
-            DecisionRule::Threshold(p) => Some(p.ln()),
-            DecisionRule::MapRunLength => None,
-        };
+        let log_threshold = self.log_threshold;
         for run in self.runs.iter_mut() {
             let confirmed = now - run.start >= lag;
             if confirmed {

@@ -30,6 +30,7 @@
 use super::model::{FrameLanes, LANES, Lanes, Simd};
 use super::niw::as_doubles;
 use super::simd::{self, Vector};
+use crate::special::ln_positive;
 
 /// Observations a run holds in low rank before it gets a factor of its own.
 pub const YOUNG: usize = 8;
@@ -139,7 +140,7 @@ impl PerRun {
             }
         };
         let mut white_mean = vec![0.0; d];
-        whiten(&whitening, &mut mean.to_vec(), &mut white_mean);
+        whiten(&whitening, mean, &mut vec![0.0; d], &mut white_mean);
 
         let chunks = d.div_ceil(LANES);
         let header = (3 * d + 1).div_ceil(LANES);
@@ -220,7 +221,9 @@ impl PerRun {
             #[cfg(target_arch = "x86_64")]
             Simd::Avx2 => unsafe { frame_avx2(self, block, frame, x, before, u) },
             // SAFETY: the portable vector needs no CPU feature.
-            _ => unsafe { frame_any::<simd::Portable>(self, block, frame, x, before, u) },
+            _ => unsafe {
+                frame_any::<simd::Portable>(self, block, frame, x, before, u, young_step_portable)
+            },
         }
     }
 }
@@ -236,7 +239,7 @@ unsafe fn frame_avx512(
     u: &mut [f64; LANES],
 ) {
     // SAFETY: the caller checked the features.
-    unsafe { frame_any::<simd::Avx512>(p, block, frame, x, before, u) }
+    unsafe { frame_any::<simd::Avx512>(p, block, frame, x, before, u, young_step_avx512) }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -250,7 +253,7 @@ unsafe fn frame_avx2(
     u: &mut [f64; LANES],
 ) {
     // SAFETY: the caller checked the features.
-    unsafe { frame_any::<simd::Avx2>(p, block, frame, x, before, u) }
+    unsafe { frame_any::<simd::Avx2>(p, block, frame, x, before, u, young_step_avx2) }
 }
 
 /// The frame's pass, compiled once per instruction set by the wrappers above (`mul_add` is one
@@ -266,47 +269,224 @@ unsafe fn frame_any<V: Vector>(
     x: &[f64],
     before: &mut [f64; LANES],
     u: &mut [f64; LANES],
+    step: YoungStep,
 ) {
     let d = p.d;
-    let mut whitened = false;
+    let young = p.young;
+    // Promotions first: they need all of `p`'s scratch.
     for (lane, n) in frame.counts.iter().enumerate() {
-        let Some(n) = *n else { continue };
-        let slot = &mut block[lane * p.slot..(lane + 1) * p.slot];
-        let kappa = p.kappa0 + n as f64;
-        let (b, u_lane) = if n < YOUNG {
-            if frame.fresh == Some(lane) {
-                p.write_young_prior(slot);
-            }
-            if !whitened {
-                p.r.copy_from_slice(x);
-                whiten(&p.whitening, &mut p.r, &mut as_doubles(&mut p.y)[..d]);
-                whitened = true;
-            }
+        if *n == Some(YOUNG) {
             // SAFETY: the caller guarantees V's CPU features.
-            unsafe { young_step_of::<V>(slot, p.young, n, p.counts[n], &p.y) }
-        } else {
-            if n == YOUNG {
-                // SAFETY: the caller guarantees V's CPU features.
-                unsafe { promote::<V>(p, slot) };
-            }
+            unsafe { promote::<V>(p, &mut block[lane * p.slot..(lane + 1) * p.slot]) };
+        }
+    }
+    let mut slots: [Option<&mut [Lanes]>; LANES] = Default::default();
+    for ((slot, lane), n) in slots
+        .iter_mut()
+        .zip(block.chunks_exact_mut(p.slot))
+        .zip(&frame.counts)
+    {
+        if n.is_some() {
+            *slot = Some(lane);
+        }
+    }
+    // The young runs' steps wait in a queue, taken one at a time between the column groups
+    // of a mature run's update: that update is one long chain of dependent instructions, and
+    // the young steps, independent of it, fill the cycles it leaves idle.
+    let mut queue = [(0, 0); LANES];
+    let mut queued = 0;
+    for (lane, n) in frame.counts.iter().enumerate() {
+        if let Some(n) = *n
+            && n < YOUNG
+        {
+            queue[queued] = (lane, n);
+            queued += 1;
+        }
+    }
+    if queued > 0 {
+        whiten(&p.whitening, x, &mut p.r, &mut as_doubles(&mut p.y)[..d]);
+        if let Some(lane) = frame.fresh {
+            p.write_young_prior(
+                slots[lane]
+                    .as_deref_mut()
+                    .expect("a fresh lane holds a run"),
+            );
+        }
+    }
+    // Per lane, the argument of u's log (1 for lanes without a run): the logs, and the young
+    // runs' inverse square roots, are taken for all lanes at once after the pass, off each
+    // run's chain of dependent instructions.
+    let mut grown = [1.0; LANES];
+    let mut mature: [Option<(&mut [Lanes], usize)>; LANES] = Default::default();
+    for (lane, n) in frame.counts.iter().enumerate() {
+        if let Some(n) = *n
+            && n >= YOUNG
+        {
+            mature[lane] = slots[lane].take().map(|slot| (slot, n));
+        }
+    }
+    let mut queue = YoungQueue {
+        queue,
+        queued,
+        slots,
+        y: &p.y,
+        ..YoungQueue::empty(step, young, p.counts)
+    };
+    let mut scratch = MatureScratch {
+        d,
+        header: p.header,
+        columns: &p.columns,
+        w: &mut p.w,
+        bs: &mut p.bs,
+    };
+    for (lane, m) in mature.iter_mut().enumerate() {
+        if let Some((slot, n)) = m {
+            let kappa = p.kappa0 + *n as f64;
             // SAFETY: the caller guarantees V's CPU features.
-            unsafe { mature_step::<V>(p, slot, kappa, x) }
-        };
-        before[lane] = b;
-        u[lane] = u_lane;
+            let (b, g) = unsafe { mature_step::<V>(&mut scratch, slot, kappa, x, &mut queue) };
+            before[lane] = b;
+            grown[lane] = g;
+        }
+    }
+    // Whatever the mature runs left (all of it without one).
+    while queue.next < queued {
+        queue.step_next();
+    }
+    let YoungQueue {
+        queue,
+        mut slots,
+        before: queue_before,
+        grown: queue_grown,
+        ..
+    } = queue;
+    for &(lane, _) in &queue[..queued] {
+        before[lane] = queue_before[lane];
+        grown[lane] = queue_grown[lane];
+    }
+    let mut inv_root = [0.0; LANES];
+    for ((u, r), g) in u.iter_mut().zip(&mut inv_root).zip(grown) {
+        *u = ln_positive(g);
+        *r = 1.0 / g.sqrt();
+    }
+    for &(lane, n) in &queue[..queued] {
+        let slot = slots[lane]
+            .as_deref_mut()
+            .expect("a young lane holds a run");
+        finish_young(slot, young, n, u[lane], inv_root[lane]);
+    }
+    for (lane, m) in mature.iter_mut().enumerate() {
+        if let Some((slot, _)) = m {
+            as_doubles(slot)[3 * d] += u[lane];
+        }
     }
 }
 
-/// `out = L0^-1 x` (`x` is consumed as the solve's residual).
+/// One young step, compiled for one instruction set (see [`young_step_of`]).
+type YoungStep = unsafe fn(&mut [Lanes], YoungLayout, usize, Count, &[Lanes]) -> (f64, f64);
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+#[inline(never)]
+unsafe fn young_step_avx512(
+    slot: &mut [Lanes],
+    layout: YoungLayout,
+    n: usize,
+    count: Count,
+    y: &[Lanes],
+) -> (f64, f64) {
+    // SAFETY: the caller checked the features.
+    unsafe { young_step_of::<simd::Avx512>(slot, layout, n, count, y) }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline(never)]
+unsafe fn young_step_avx2(
+    slot: &mut [Lanes],
+    layout: YoungLayout,
+    n: usize,
+    count: Count,
+    y: &[Lanes],
+) -> (f64, f64) {
+    // SAFETY: the caller checked the features.
+    unsafe { young_step_of::<simd::Avx2>(slot, layout, n, count, y) }
+}
+
+#[inline(never)]
+unsafe fn young_step_portable(
+    slot: &mut [Lanes],
+    layout: YoungLayout,
+    n: usize,
+    count: Count,
+    y: &[Lanes],
+) -> (f64, f64) {
+    // SAFETY: the portable vector needs no CPU feature.
+    unsafe { young_step_of::<simd::Portable>(slot, layout, n, count, y) }
+}
+
+/// A frame's young runs waiting for their step, which [`rank_one`] takes one at a time
+/// between its column groups: a mature run's update is one long chain of dependent
+/// instructions, and the young steps, independent of it, fill the cycles it leaves idle. The
+/// step is a call (not inlined at every group: that multiplied the build time many times).
+struct YoungQueue<'a> {
+    step: YoungStep,
+    queue: [(usize, usize); LANES],
+    queued: usize,
+    next: usize,
+    slots: [Option<&'a mut [Lanes]>; LANES],
+    layout: YoungLayout,
+    counts: [Count; YOUNG],
+    y: &'a [Lanes],
+    before: [f64; LANES],
+    grown: [f64; LANES],
+}
+
+impl YoungQueue<'_> {
+    /// A queue with nothing in it.
+    fn empty(step: YoungStep, layout: YoungLayout, counts: [Count; YOUNG]) -> Self {
+        Self {
+            step,
+            queue: [(0, 0); LANES],
+            queued: 0,
+            next: 0,
+            slots: Default::default(),
+            layout,
+            counts,
+            y: &[],
+            before: [0.0; LANES],
+            grown: [1.0; LANES],
+        }
+    }
+
+    /// The next young run's step, if one waits.
+    #[inline(always)]
+    fn step_next(&mut self) {
+        if self.next < self.queued {
+            let (lane, n) = self.queue[self.next];
+            self.next += 1;
+            let slot = self.slots[lane]
+                .as_deref_mut()
+                .expect("a young lane holds a run");
+            // SAFETY: `step` was chosen by `frame`, for this CPU's features.
+            let (b, g) = unsafe { (self.step)(slot, self.layout, n, self.counts[n], self.y) };
+            self.before[lane] = b;
+            self.grown[lane] = g;
+        }
+    }
+}
+
+/// `out = L0^-1 x`; a triangular `L0` takes `residual` (d) as the solve's scratch.
 #[inline(always)]
-fn whiten(whitening: &Whitening, x: &mut [f64], out: &mut [f64]) {
+fn whiten(whitening: &Whitening, x: &[f64], residual: &mut [f64], out: &mut [f64]) {
     match whitening {
         Whitening::Diagonal(inv) => {
-            for ((o, xi), i) in out.iter_mut().zip(x.iter()).zip(inv) {
+            for ((o, xi), i) in out.iter_mut().zip(x).zip(inv) {
                 *o = xi * i;
             }
         }
         Whitening::Triangular { inv_diag, packed } => {
+            residual.copy_from_slice(x);
+            let x = residual;
             let d = x.len();
             let mut off = 0;
             for k in 0..d {
@@ -372,7 +552,8 @@ unsafe fn young_step_of<V: Vector>(
 }
 
 /// A young run of `N` observations (see the module's docs) judges and absorbs the whitened
-/// frame `y`. Returns the log-determinant before the frame and `u`.
+/// frame `y`. Returns the log-determinant before the frame and `1 + beta q`, whose log and
+/// inverse square root [`finish_young`] stores.
 ///
 /// # Safety
 /// The CPU must support `V`'s instructions.
@@ -427,16 +608,22 @@ unsafe fn young_step<V: Vector, const N: usize>(
     }
     let q = (rr - gg).max(0.0);
     let grown = count.beta.mul_add(q, 1.0);
-    let u = grown.ln();
-    // C's new row: (sqrt(beta) g, sqrt(1 + beta q)), the diagonal stored inverted.
-    let row = &mut c[n * (n + 1) / 2..n * (n + 1) / 2 + n + 1];
-    for (cj, gj) in row[..n].iter_mut().zip(&g) {
+    // C's new row: (sqrt(beta) g, sqrt(1 + beta q)); its diagonal, stored inverted, and the
+    // log-determinant wait for `finish_young`.
+    let row = &mut c[n * (n + 1) / 2..n * (n + 1) / 2 + n];
+    for (cj, gj) in row.iter_mut().zip(&g) {
         *cj = count.root * gj;
     }
-    row[n] = 1.0 / grown.sqrt();
-    let old = c[YoungLayout::LOGDET];
-    c[YoungLayout::LOGDET] = old + u;
-    (old, u)
+    (c[YoungLayout::LOGDET], grown)
+}
+
+/// The rest of [`young_step`] for a run of `n` observations, given `u = ln(1 + beta q)` and
+/// `1 / sqrt(1 + beta q)`: C's new diagonal entry and the log-determinant.
+#[inline(always)]
+fn finish_young(slot: &mut [Lanes], layout: YoungLayout, n: usize, u: f64, inv_root: f64) {
+    let c = as_doubles(&mut slot[layout.c()..]);
+    c[n * (n + 1) / 2 + n] = inv_root;
+    c[YoungLayout::LOGDET] += u;
 }
 
 /// Rebuilds a young run of [`YOUNG`] observations as a mature one: the prior's factor takes
@@ -454,23 +641,32 @@ unsafe fn promote<V: Vector>(p: &mut PerRun, slot: &mut [Lanes]) {
     let layout = p.young;
     slot[..p.mature_prior.len()].copy_from_slice(&p.mature_prior);
     let (mean, logdet, mut f) = mature_parts(slot, d, p.header, &p.columns);
+    let mut nothing = YoungQueue::empty(young_step_portable, layout, p.counts);
     for i in 0..YOUNG {
         let v = &young[LANES * layout.v(i)..LANES * layout.v(i) + d];
-        times_prior_factor(&p.l0, v, &mut p.r);
+        times_prior_factor(&p.whitening, &p.l0, v, &mut p.r);
         let w = as_doubles(&mut p.w);
         w.fill(0.0);
         w[..d].copy_from_slice(&p.r);
         // SAFETY: the caller guarantees V's CPU features.
-        unsafe { rank_one::<V>(&mut f, &mut p.w, &mut p.bs, 1.0) };
+        unsafe { rank_one::<V>(&mut f, &mut p.w, &mut p.bs, 1.0, &mut nothing) };
     }
-    times_prior_factor(&p.l0, &young[..d], mean);
+    times_prior_factor(&p.whitening, &p.l0, &young[..d], mean);
     *logdet = young[LANES * layout.c() + YoungLayout::LOGDET];
 }
 
-/// `out = L0 v`, `L0` packed by columns.
+/// `out = L0 v`, `L0` packed by columns (a diagonal one read on its diagonal only).
 #[inline(always)]
-fn times_prior_factor(l0: &[f64], v: &[f64], out: &mut [f64]) {
+fn times_prior_factor(whitening: &Whitening, l0: &[f64], v: &[f64], out: &mut [f64]) {
     let d = v.len();
+    if let Whitening::Diagonal(_) = whitening {
+        let mut off = 0;
+        for (k, (o, vk)) in out.iter_mut().zip(v).enumerate() {
+            *o = l0[off] * vk;
+            off += d - k;
+        }
+        return;
+    }
     out.fill(0.0);
     let mut off = 0;
     for (k, vk) in v.iter().enumerate() {
@@ -482,22 +678,24 @@ fn times_prior_factor(l0: &[f64], v: &[f64], out: &mut [f64]) {
 }
 
 /// A mature run judges and absorbs the frame `x`, with the block kernel's arithmetic
-/// (`niw::absorb`) for one run. Returns the log-determinant before the frame and `u`.
+/// (`niw::absorb`) for one run. Returns the log-determinant before the frame and `b_d / b_0`,
+/// whose log the caller adds to it.
 ///
 /// # Safety
 /// The CPU must support `V`'s instructions.
 #[inline(always)]
 unsafe fn mature_step<V: Vector>(
-    p: &mut PerRun,
+    scratch: &mut MatureScratch,
     slot: &mut [Lanes],
     kappa: f64,
     x: &[f64],
+    between: &mut YoungQueue,
 ) -> (f64, f64) {
-    let d = p.d;
-    let (mean, logdet, mut f) = mature_parts(slot, d, p.header, &p.columns);
+    let d = scratch.d;
+    let (mean, logdet, mut f) = mature_parts(slot, d, scratch.header, scratch.columns);
     let kp1 = kappa + 1.0;
     let inv_kp1 = 1.0 / kp1;
-    let w = as_doubles(&mut p.w);
+    let w = as_doubles(scratch.w);
     for ((wi, mi), xi) in w.iter_mut().zip(mean.iter_mut()).zip(x) {
         let r = xi - *mi;
         *wi = r;
@@ -506,11 +704,17 @@ unsafe fn mature_step<V: Vector>(
     w[d..].fill(0.0);
     let b0 = kp1 / kappa;
     // SAFETY: the caller guarantees V's CPU features.
-    let b = unsafe { rank_one::<V>(&mut f, &mut p.w, &mut p.bs, b0) };
-    let u = (b / b0).ln();
-    let old = *logdet;
-    *logdet = old + u;
-    (old, u)
+    let b = unsafe { rank_one::<V>(&mut f, scratch.w, scratch.bs, b0, between) };
+    (*logdet, b / b0)
+}
+
+/// What [`mature_step`] needs of [`PerRun`]: the layout and the scratch of a rank-one update.
+struct MatureScratch<'a> {
+    d: usize,
+    header: usize,
+    columns: &'a [usize],
+    w: &'a mut [Lanes],
+    bs: &'a mut [f64],
 }
 
 /// The fused forward solve and rank-one update `L L^T += w w^T / b0` of a mature run's factor
@@ -529,19 +733,25 @@ unsafe fn mature_step<V: Vector>(
 /// # Safety
 /// The CPU must support `V`'s instructions.
 #[inline(always)]
-unsafe fn rank_one<V: Vector>(f: &mut Factor, w: &mut [Lanes], bs: &mut [f64], b0: f64) -> f64 {
+unsafe fn rank_one<V: Vector>(
+    f: &mut Factor,
+    w: &mut [Lanes],
+    bs: &mut [f64],
+    b0: f64,
+    between: &mut YoungQueue,
+) -> f64 {
     // SAFETY: the caller guarantees V's CPU features.
     let b = unsafe {
         match w.len() {
-            1 => in_registers::<V, 1>(f, w, bs, b0),
-            2 => in_registers::<V, 2>(f, w, bs, b0),
-            3 => in_registers::<V, 3>(f, w, bs, b0),
-            4 => in_registers::<V, 4>(f, w, bs, b0),
-            5 => in_registers::<V, 5>(f, w, bs, b0),
-            6 => in_registers::<V, 6>(f, w, bs, b0),
-            7 => in_registers::<V, 7>(f, w, bs, b0),
-            8 => in_registers::<V, 8>(f, w, bs, b0),
-            _ => in_memory::<V>(f, w, bs, b0),
+            1 => in_registers::<V, 1>(f, w, bs, b0, between),
+            2 => in_registers::<V, 2>(f, w, bs, b0, between),
+            3 => in_registers::<V, 3>(f, w, bs, b0, between),
+            4 => in_registers::<V, 4>(f, w, bs, b0, between),
+            5 => in_registers::<V, 5>(f, w, bs, b0, between),
+            6 => in_registers::<V, 6>(f, w, bs, b0, between),
+            7 => in_registers::<V, 7>(f, w, bs, b0, between),
+            8 => in_registers::<V, 8>(f, w, bs, b0, between),
+            _ => in_memory::<V>(f, w, bs, b0, between),
         }
     };
     finish(f, bs, b);
@@ -633,6 +843,7 @@ unsafe fn in_registers<V: Vector, const W: usize>(
     w: &[Lanes],
     bs: &mut [f64],
     b0: f64,
+    between: &mut YoungQueue,
 ) -> f64 {
     let mut b = b0;
     // SAFETY: the caller guarantees V's CPU features.
@@ -647,6 +858,7 @@ unsafe fn in_registers<V: Vector, const W: usize>(
             ($($j:literal)*) => {$(
                 if $j < W {
                     group::<V, W, $j>(f, &mut reg, bs, &mut b);
+                    between.step_next();
                 }
             )*};
         }
@@ -704,10 +916,19 @@ unsafe fn group<V: Vector, const W: usize, const J0: usize>(
 /// # Safety
 /// The CPU must support `V`'s instructions.
 #[inline(always)]
-unsafe fn in_memory<V: Vector>(f: &mut Factor, w: &mut [Lanes], bs: &mut [f64], b0: f64) -> f64 {
+unsafe fn in_memory<V: Vector>(
+    f: &mut Factor,
+    w: &mut [Lanes],
+    bs: &mut [f64],
+    b0: f64,
+    between: &mut YoungQueue,
+) -> f64 {
     let mut b = b0;
     let chunks = w.len();
     for (k, &first) in f.columns.iter().enumerate() {
+        if k % LANES == 0 && k > 0 {
+            between.step_next();
+        }
         let chunk = k / LANES;
         // SAFETY: the caller guarantees V's CPU features.
         unsafe {
@@ -752,6 +973,7 @@ mod tests {
         let mut slot = p.mature_prior.clone();
         let xs = frames(d, n);
         let mut us = Vec::new();
+        let mut nothing = YoungQueue::empty(young_step_portable, p.young, p.counts);
         for (i, x) in xs.chunks(d).enumerate() {
             let kappa = 0.1 + i as f64;
             // SAFETY: the tests only run the vectors this CPU supports.
@@ -766,12 +988,22 @@ mod tests {
                     }
                     w[d..].fill(0.0);
                     let b0 = (kappa + 1.0) / kappa;
-                    let b = in_memory::<V>(&mut f, &mut p.w, &mut p.bs, b0);
+                    let b = in_memory::<V>(&mut f, &mut p.w, &mut p.bs, b0, &mut nothing);
                     finish(&mut f, &mut p.bs, b);
                     *logdet += (b / b0).ln();
                     (b / b0).ln()
                 } else {
-                    mature_step::<V>(&mut p, &mut slot, kappa, x).1
+                    let mut scratch = MatureScratch {
+                        d,
+                        header: p.header,
+                        columns: &p.columns,
+                        w: &mut p.w,
+                        bs: &mut p.bs,
+                    };
+                    let ratio = mature_step::<V>(&mut scratch, &mut slot, kappa, x, &mut nothing);
+                    let u = ratio.1.ln();
+                    as_doubles(&mut slot)[3 * d] += u;
+                    u
                 }
             };
             us.push(u);
