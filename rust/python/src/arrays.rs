@@ -40,6 +40,27 @@ pub fn matrix(
     Ok((row_major(&ro), rows, cols))
 }
 
+/// `f` on a 2-D array-like's values, row-major, with its shape: a C-contiguous float64 array
+/// is read in place (no copy of a long series), anything else copied first.
+pub fn with_matrix<R>(
+    py: Python<'_>,
+    name: &str,
+    obj: &Bound<'_, PyAny>,
+    f: impl FnOnce(&[f64], usize, usize) -> PyResult<R>,
+) -> PyResult<R> {
+    let arr = as_float_array(py, name, obj)?;
+    let ndim: usize = arr.getattr("ndim")?.extract()?;
+    let arr = arr.cast_into::<PyArray2<f64>>().map_err(|_| {
+        ShapeError::new_err(format!("{name}: expected a 2-D array (T, d), got {ndim}-D"))
+    })?;
+    let ro = arr.readonly();
+    let (rows, cols) = (ro.shape()[0], ro.shape()[1]);
+    match ro.as_slice() {
+        Ok(s) if ro.is_c_contiguous() => f(s, rows, cols),
+        _ => f(&row_major(&ro), rows, cols),
+    }
+}
+
 /// The array's values in row-major (C) order. `as_slice` alone would not do: it also lends a
 /// Fortran-ordered buffer, whose memory runs column by column, so a transposed or
 /// column-indexed array would be read scrambled. Only a C-contiguous buffer is copied whole.

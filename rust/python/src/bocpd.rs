@@ -6,7 +6,7 @@ use manigraph_core::standardize;
 use numpy::{IntoPyArray, PyArray1, PyArray2};
 use pyo3::prelude::*;
 
-use crate::arrays::{matrix, vector};
+use crate::arrays::{matrix, vector, with_matrix};
 use crate::errors::{InvalidParameterError, guarded, to_py};
 
 /// Normal-Inverse-Wishart prior of the joint multivariate Student-t model.
@@ -377,9 +377,13 @@ impl PyBocpd {
     /// Segments a (T, d) series from a fresh state (the GIL is released meanwhile).
     #[pyo3(name = "run")]
     fn run_series(&mut self, py: Python<'_>, x: &Bound<'_, PyAny>) -> PyResult<PySegmentation> {
-        let data = self.series(py, x)?;
-        let inner =
-            with_detector!(&mut self.detector, d => py.detach(|| guarded(|| d.run(&data))))?;
+        // Read in place: the series is not copied (a long one would cost ~10% of the run).
+        let dim = self.dim();
+        let detector = &mut self.detector;
+        let inner = with_matrix(py, "X", x, |data, rows, cols| {
+            check_dim(dim, rows, cols)?;
+            with_detector!(detector, d => py.detach(|| guarded(|| d.run(data))))
+        })?;
         Ok(PySegmentation { inner })
     }
 
@@ -408,16 +412,21 @@ impl PyBocpd {
 impl PyBocpd {
     fn series(&self, py: Python<'_>, x: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
         let (data, rows, cols) = matrix(py, "X", x)?;
-        let d = self.dim();
-        if cols != d {
-            return Err(to_py(Error::Shape {
-                name: "X".into(),
-                expected: format!("shape (T, {d})"),
-                found: format!("shape ({rows}, {cols})"),
-            }));
-        }
+        check_dim(self.dim(), rows, cols)?;
         Ok(data)
     }
+}
+
+/// A series of `cols` channels for a detector of dimension `d`.
+fn check_dim(d: usize, rows: usize, cols: usize) -> PyResult<()> {
+    if cols != d {
+        return Err(to_py(Error::Shape {
+            name: "X".into(),
+            expected: format!("shape (T, {d})"),
+            found: format!("shape ({rows}, {cols})"),
+        }));
+    }
+    Ok(())
 }
 
 /// Per-channel standardisation fitted on a series.

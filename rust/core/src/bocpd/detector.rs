@@ -9,9 +9,6 @@ use crate::cpu::clear_upper_vector_state;
 use crate::error::{Error, Result, check_finite, check_rows};
 use crate::special::log_sum_exp;
 
-use std::cmp::Reverse;
-use std::collections::BinaryHeap;
-
 use super::model::{ConjugateModel, FrameLanes, LANES, Lanes};
 
 /// Values this large overflow the squared deviations of any model: they are rejected rather
@@ -171,8 +168,9 @@ pub struct Bocpd<M> {
     frame_lanes: Vec<FrameLanes>,
     /// Runs per block, so that empty blocks are skipped.
     block_runs: Vec<usize>,
-    /// Free slots, lowest first, which keeps the runs packed into few blocks.
-    free_slots: BinaryHeap<Reverse<usize>>,
+    /// Per block, its free lanes as bits (lane l: bit l). The lowest free slot is taken first,
+    /// which keeps the runs packed into few blocks.
+    free_lanes: Vec<u8>,
     runs: Vec<Run>,
     t: usize,
     last_changepoint: usize,
@@ -203,7 +201,7 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
             log_predictive: Vec::new(),
             frame_lanes: Vec::new(),
             block_runs: Vec::new(),
-            free_slots: BinaryHeap::new(),
+            free_lanes: Vec::new(),
             runs: Vec::new(),
             t: 0,
             last_changepoint: 0,
@@ -250,7 +248,7 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
     /// Forgets every observation; options and model stay.
     pub fn reset(&mut self) {
         self.runs.clear();
-        self.free_slots.clear();
+        self.free_lanes.clear();
         self.arena.clear();
         self.slot_start.clear();
         self.block_runs.clear();
@@ -263,21 +261,30 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
     /// Takes the lowest free slot, adding a block when none is free. The slot still holds a
     /// stale run: the block pass of the frame it starts at restarts it from the prior (`fresh`).
     fn allocate_slot(&mut self) -> usize {
-        if self.free_slots.is_empty() {
-            let first = self.slot_start.len();
-            self.arena
-                .resize(self.arena.len() + self.model.block_len(), Lanes::ZERO);
-            self.slot_start.resize(first + LANES, None);
-            self.block_runs.push(0);
-            self.free_slots.extend((first..first + LANES).map(Reverse));
-            // Idle lanes still take part in block updates: give them finite prior statistics.
-            for lane in 0..LANES {
-                self.write_prior_to(first + lane);
-            }
+        let block = match self.free_lanes.iter().position(|&free| free != 0) {
+            Some(block) => block,
+            None => self.add_block(),
+        };
+        let lane = self.free_lanes[block].trailing_zeros() as usize;
+        self.free_lanes[block] &= !(1 << lane);
+        self.block_runs[block] += 1;
+        block * LANES + lane
+    }
+
+    /// A block of free slots after the others; returns its index.
+    fn add_block(&mut self) -> usize {
+        const _: () = assert!(LANES == u8::BITS as usize, "one bit per lane");
+        let first = self.slot_start.len();
+        self.arena
+            .resize(self.arena.len() + self.model.block_len(), Lanes::ZERO);
+        self.slot_start.resize(first + LANES, None);
+        self.block_runs.push(0);
+        self.free_lanes.push(u8::MAX);
+        // Idle lanes still take part in block updates: give them finite prior statistics.
+        for lane in 0..LANES {
+            self.write_prior_to(first + lane);
         }
-        let Reverse(slot) = self.free_slots.pop().expect("a free slot exists");
-        self.block_runs[slot / LANES] += 1;
-        slot
+        self.block_runs.len() - 1
     }
 
     fn write_prior_to(&mut self, slot: usize) {
@@ -292,7 +299,7 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
     fn free_slot(&mut self, slot: usize) {
         self.slot_start[slot] = None;
         self.block_runs[slot / LANES] -= 1;
-        self.free_slots.push(Reverse(slot));
+        self.free_lanes[slot / LANES] |= 1 << (slot % LANES);
     }
 
     fn check_frame(&self, x: &[f64], row: usize) -> Result<()> {
@@ -518,7 +525,7 @@ impl<M: ConjugateModel + Clone> Bocpd<M> {
                 dropped += run.log_mass.exp();
                 self.slot_start[run.slot] = None;
                 self.block_runs[run.slot / LANES] -= 1;
-                self.free_slots.push(Reverse(run.slot));
+                self.free_lanes[run.slot / LANES] |= 1 << (run.slot % LANES);
                 if self.record_retired {
                     self.retired.push((run.start, run.log_peak.exp()));
                 }

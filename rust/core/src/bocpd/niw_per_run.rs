@@ -221,9 +221,7 @@ impl PerRun {
             #[cfg(target_arch = "x86_64")]
             Simd::Avx2 => unsafe { frame_avx2(self, block, frame, x, before, u) },
             // SAFETY: the portable vector needs no CPU feature.
-            _ => unsafe {
-                frame_any::<simd::Portable>(self, block, frame, x, before, u, young_step_portable)
-            },
+            _ => unsafe { frame_any::<simd::Portable>(self, block, frame, x, before, u, PORTABLE) },
         }
     }
 }
@@ -239,7 +237,7 @@ unsafe fn frame_avx512(
     u: &mut [f64; LANES],
 ) {
     // SAFETY: the caller checked the features.
-    unsafe { frame_any::<simd::Avx512>(p, block, frame, x, before, u, young_step_avx512) }
+    unsafe { frame_any::<simd::Avx512>(p, block, frame, x, before, u, AVX512) }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -253,7 +251,7 @@ unsafe fn frame_avx2(
     u: &mut [f64; LANES],
 ) {
     // SAFETY: the caller checked the features.
-    unsafe { frame_any::<simd::Avx2>(p, block, frame, x, before, u, young_step_avx2) }
+    unsafe { frame_any::<simd::Avx2>(p, block, frame, x, before, u, AVX2) }
 }
 
 /// The frame's pass, compiled once per instruction set by the wrappers above (`mul_add` is one
@@ -269,15 +267,16 @@ unsafe fn frame_any<V: Vector>(
     x: &[f64],
     before: &mut [f64; LANES],
     u: &mut [f64; LANES],
-    step: YoungStep,
+    kernels: Kernels,
 ) {
+    let step = kernels.young;
     let d = p.d;
     let young = p.young;
     // Promotions first: they need all of `p`'s scratch.
     for (lane, n) in frame.counts.iter().enumerate() {
         if *n == Some(YOUNG) {
             // SAFETY: the caller guarantees V's CPU features.
-            unsafe { promote::<V>(p, &mut block[lane * p.slot..(lane + 1) * p.slot]) };
+            unsafe { kernels.promote(p, &mut block[lane * p.slot..(lane + 1) * p.slot]) };
         }
     }
     let mut slots: [Option<&mut [Lanes]>; LANES] = Default::default();
@@ -343,7 +342,7 @@ unsafe fn frame_any<V: Vector>(
         if let Some((slot, n)) = m {
             let kappa = p.kappa0 + *n as f64;
             // SAFETY: the caller guarantees V's CPU features.
-            let (b, g) = unsafe { mature_step::<V>(&mut scratch, slot, kappa, x, &mut queue) };
+            let (b, g) = unsafe { (kernels.mature)(&mut scratch, slot, kappa, x, &mut queue) };
             before[lane] = b;
             grown[lane] = g;
         }
@@ -383,6 +382,102 @@ unsafe fn frame_any<V: Vector>(
 
 /// One young step, compiled for one instruction set (see [`young_step_of`]).
 type YoungStep = unsafe fn(&mut [Lanes], YoungLayout, usize, Count, &[Lanes]) -> (f64, f64);
+
+/// The steps of a frame that are not inlined into its pass, each compiled for one instruction
+/// set: a young run's step (called between a mature run's column groups) and a promotion
+/// (rare: inlined, its copy of the rank-one kernels doubled the pass's code).
+#[derive(Clone, Copy)]
+struct Kernels {
+    young: YoungStep,
+    mature: MatureStep,
+    promote: unsafe fn(&mut PerRun, &mut [Lanes]),
+}
+
+/// [`mature_step`], compiled for one instruction set.
+type MatureStep =
+    unsafe fn(&mut MatureScratch, &mut [Lanes], f64, &[f64], &mut YoungQueue) -> (f64, f64);
+
+macro_rules! mature_kernel {
+    ($name:ident, $vector:ty, $features:literal) => {
+        #[target_feature(enable = $features)]
+        #[inline(never)]
+        unsafe fn $name(
+            scratch: &mut MatureScratch,
+            slot: &mut [Lanes],
+            kappa: f64,
+            x: &[f64],
+            between: &mut YoungQueue,
+        ) -> (f64, f64) {
+            // SAFETY: the caller checked the features.
+            unsafe { mature_step::<$vector>(scratch, slot, kappa, x, between) }
+        }
+    };
+}
+#[cfg(target_arch = "x86_64")]
+mature_kernel!(mature_avx512, simd::Avx512, "avx512f,avx2,fma");
+#[cfg(target_arch = "x86_64")]
+mature_kernel!(mature_avx2, simd::Avx2, "avx2,fma");
+
+#[inline(never)]
+unsafe fn mature_portable(
+    scratch: &mut MatureScratch,
+    slot: &mut [Lanes],
+    kappa: f64,
+    x: &[f64],
+    between: &mut YoungQueue,
+) -> (f64, f64) {
+    // SAFETY: the portable vector needs no CPU feature.
+    unsafe { mature_step::<simd::Portable>(scratch, slot, kappa, x, between) }
+}
+
+impl Kernels {
+    /// # Safety
+    /// The CPU must support the instruction set the kernels were compiled for.
+    unsafe fn promote(self, p: &mut PerRun, slot: &mut [Lanes]) {
+        // SAFETY: the caller guarantees the CPU features.
+        unsafe { (self.promote)(p, slot) }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+const AVX512: Kernels = Kernels {
+    young: young_step_avx512,
+    mature: mature_avx512,
+    promote: promote_avx512,
+};
+#[cfg(target_arch = "x86_64")]
+const AVX2: Kernels = Kernels {
+    young: young_step_avx2,
+    mature: mature_avx2,
+    promote: promote_avx2,
+};
+const PORTABLE: Kernels = Kernels {
+    young: young_step_portable,
+    mature: mature_portable,
+    promote: promote_portable,
+};
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+#[inline(never)]
+unsafe fn promote_avx512(p: &mut PerRun, slot: &mut [Lanes]) {
+    // SAFETY: the caller checked the features.
+    unsafe { promote::<simd::Avx512>(p, slot) }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline(never)]
+unsafe fn promote_avx2(p: &mut PerRun, slot: &mut [Lanes]) {
+    // SAFETY: the caller checked the features.
+    unsafe { promote::<simd::Avx2>(p, slot) }
+}
+
+#[inline(never)]
+unsafe fn promote_portable(p: &mut PerRun, slot: &mut [Lanes]) {
+    // SAFETY: the portable vector needs no CPU feature.
+    unsafe { promote::<simd::Portable>(p, slot) }
+}
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx2,fma")]
@@ -803,8 +898,10 @@ struct Factor<'a> {
 }
 
 /// What column k of [`rank_one`] needs besides `w`, given `1 / L_kk`, `s_k` and the chunk
-/// holding row k: `z_k` (broadcast), the multiple of `M[:, k]` the rows lose, and `b_k s_k`
-/// (broadcast). Records `b_k` in `b_k` and advances `b`.
+/// holding row k: `z_k`, `w_k` and `b_k s_k`, broadcast, and `-(s_k / L_kk)`, by which `M[:, k]`
+/// is scaled before the rows below lose `w_k` times it (scaling the column rather than `w_k`
+/// keeps the multiplication off the chain that runs from column to column through `w`).
+/// Records `b_k` in `b_k` and advances `b`.
 ///
 /// # Safety
 /// The CPU must support `V`'s instructions.
@@ -816,7 +913,7 @@ unsafe fn column<V: Vector>(
     top: V,
     b_k: &mut f64,
     b: &mut f64,
-) -> (V, V, V) {
+) -> (V, V, V, V) {
     // SAFETY: the caller guarantees V's CPU features.
     unsafe {
         let w_k = top.broadcast_lane(row);
@@ -825,7 +922,7 @@ unsafe fn column<V: Vector>(
         *b_k = *b;
         let c = V::splat(*b * s_k);
         *b = z_k.mul_add(z_k, *b);
-        (z, w_k.mul(V::splat(-(inv_k * s_k))), c)
+        (z, w_k, c, V::splat(-(inv_k * s_k)))
     }
 }
 
@@ -895,16 +992,16 @@ unsafe fn group<V: Vector, const W: usize, const J0: usize>(
     {
         // SAFETY: the caller guarantees V's CPU features.
         unsafe {
-            let (z, neg_e, c) = column::<V>(inv_k, s_k, row, reg[J0], b_k, b);
+            let (z, w_k, c, e) = column::<V>(inv_k, s_k, row, reg[J0], b_k, b);
             let mo = V::load(&col[0]);
             z.fma(reg[J0], c.mul(mo))
                 .keep_below(row, mo)
                 .store(&mut col[0]);
-            reg[J0] = neg_e.fma(mo, reg[J0]);
+            reg[J0] = w_k.fma(mo.mul(e), reg[J0]);
             for j in J0 + 1..W {
                 let mo = V::load(&col[j - J0]);
                 z.fma(reg[j], c.mul(mo)).store(&mut col[j - J0]);
-                reg[j] = neg_e.fma(mo, reg[j]);
+                reg[j] = w_k.fma(mo.mul(e), reg[j]);
             }
         }
     }
@@ -934,7 +1031,7 @@ unsafe fn in_memory<V: Vector>(
         unsafe {
             let top = V::load(&w[chunk]);
             let (inv_k, s_k) = (f.inv_diag[k], f.scales[k]);
-            let (z, neg_e, c) = column::<V>(inv_k, s_k, k % LANES, top, &mut bs[k], &mut b);
+            let (z, w_k, c, e) = column::<V>(inv_k, s_k, k % LANES, top, &mut bs[k], &mut b);
             let first = first - f.header;
             let col = &mut f.cols[first..first + chunks - chunk];
             for (j, (m, wc)) in col.iter_mut().zip(&mut w[chunk..]).enumerate() {
@@ -946,7 +1043,7 @@ unsafe fn in_memory<V: Vector>(
                     new
                 }
                 .store(m);
-                neg_e.fma(mo, wo).store(wc);
+                w_k.fma(mo.mul(e), wo).store(wc);
             }
         }
     }
