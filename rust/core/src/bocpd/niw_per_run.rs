@@ -221,7 +221,7 @@ impl PerRun {
             #[cfg(target_arch = "x86_64")]
             Simd::Avx2 => unsafe { frame_avx2(self, block, frame, x, before, u) },
             // SAFETY: the portable vector needs no CPU feature.
-            _ => unsafe { frame_any::<simd::Portable>(self, block, frame, x, before, u, PORTABLE) },
+            _ => unsafe { frame_any(self, block, frame, x, before, u, PORTABLE) },
         }
     }
 }
@@ -237,7 +237,7 @@ unsafe fn frame_avx512(
     u: &mut [f64; LANES],
 ) {
     // SAFETY: the caller checked the features.
-    unsafe { frame_any::<simd::Avx512>(p, block, frame, x, before, u, AVX512) }
+    unsafe { frame_any(p, block, frame, x, before, u, AVX512) }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -251,16 +251,17 @@ unsafe fn frame_avx2(
     u: &mut [f64; LANES],
 ) {
     // SAFETY: the caller checked the features.
-    unsafe { frame_any::<simd::Avx2>(p, block, frame, x, before, u, AVX2) }
+    unsafe { frame_any(p, block, frame, x, before, u, AVX2) }
 }
 
 /// The frame's pass, compiled once per instruction set by the wrappers above (`mul_add` is one
-/// fused instruction where FMA is enabled and the same rounding elsewhere).
+/// fused instruction where FMA is enabled and the same rounding elsewhere); the runs' steps are
+/// the `kernels` of that instruction set.
 ///
 /// # Safety
-/// The CPU must support `V`'s instructions.
+/// The CPU must support the instruction set `kernels` were compiled for.
 #[inline(always)]
-unsafe fn frame_any<V: Vector>(
+unsafe fn frame_any(
     p: &mut PerRun,
     block: &mut [Lanes],
     frame: &FrameLanes,
@@ -275,18 +276,19 @@ unsafe fn frame_any<V: Vector>(
     // Promotions first: they need all of `p`'s scratch.
     for (lane, n) in frame.counts.iter().enumerate() {
         if *n == Some(YOUNG) {
-            // SAFETY: the caller guarantees V's CPU features.
+            // SAFETY: the caller guarantees the kernels' CPU features.
             unsafe { kernels.promote(p, &mut block[lane * p.slot..(lane + 1) * p.slot]) };
         }
     }
+    // Each lane's slot, split off one after the other (`chunks_exact_mut` would divide by the
+    // slot's length, and the compiler turned its loop into a gather and scatters).
     let mut slots: [Option<&mut [Lanes]>; LANES] = Default::default();
-    for ((slot, lane), n) in slots
-        .iter_mut()
-        .zip(block.chunks_exact_mut(p.slot))
-        .zip(&frame.counts)
-    {
+    let mut rest = block;
+    for (slot, n) in slots.iter_mut().zip(&frame.counts) {
+        let (this, tail) = std::mem::take(&mut rest).split_at_mut(p.slot);
+        rest = tail;
         if n.is_some() {
-            *slot = Some(lane);
+            *slot = Some(this);
         }
     }
     // The young runs' steps wait in a queue, taken one at a time between the column groups
@@ -341,7 +343,7 @@ unsafe fn frame_any<V: Vector>(
     for (lane, m) in mature.iter_mut().enumerate() {
         if let Some((slot, n)) = m {
             let kappa = p.kappa0 + *n as f64;
-            // SAFETY: the caller guarantees V's CPU features.
+            // SAFETY: the caller guarantees the kernels' CPU features.
             let (b, g) = unsafe { (kernels.mature)(&mut scratch, slot, kappa, x, &mut queue) };
             before[lane] = b;
             grown[lane] = g;
