@@ -23,21 +23,15 @@ pub fn vector(py: Python<'_>, name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Ve
     Ok(arr.readonly().as_array().iter().copied().collect())
 }
 
-/// A row-major float64 matrix `(rows, cols)` from any 2-D array-like.
+/// A row-major float64 matrix `(rows, cols)` from any 2-D array-like, copied.
 pub fn matrix(
     py: Python<'_>,
     name: &str,
     obj: &Bound<'_, PyAny>,
 ) -> PyResult<(Vec<f64>, usize, usize)> {
-    let arr = as_float_array(py, name, obj)?;
-    let ndim: usize = arr.getattr("ndim")?.extract()?;
-    let arr = arr.cast_into::<PyArray2<f64>>().map_err(|_| {
-        ShapeError::new_err(format!("{name}: expected a 2-D array (T, d), got {ndim}-D"))
-    })?;
-    let ro = arr.readonly();
-    let shape = ro.shape();
-    let (rows, cols) = (shape[0], shape[1]);
-    Ok((row_major(&ro), rows, cols))
+    with_matrix(py, name, obj, |values, rows, cols| {
+        Ok((values.to_vec(), rows, cols))
+    })
 }
 
 /// `f` on a 2-D array-like's values, row-major, with its shape: a C-contiguous float64 array

@@ -385,51 +385,19 @@ unsafe fn frame_any(
 /// One young step, compiled for one instruction set (see [`young_step_of`]).
 type YoungStep = unsafe fn(&mut [Lanes], YoungLayout, usize, Count, &[Lanes]) -> (f64, f64);
 
+/// [`mature_step`], compiled for one instruction set.
+type MatureStep =
+    unsafe fn(&mut MatureScratch, &mut [Lanes], f64, &[f64], &mut YoungQueue) -> (f64, f64);
+
 /// The steps of a frame that are not inlined into its pass, each compiled for one instruction
-/// set: a young run's step (called between a mature run's column groups) and a promotion
-/// (rare: inlined, its copy of the rank-one kernels doubled the pass's code).
+/// set: a young run's step (called between a mature run's column groups), the mature step and a
+/// promotion (inlined, their code swelled the pass: its prologue spilled every kernel
+/// variant's bounds on every call).
 #[derive(Clone, Copy)]
 struct Kernels {
     young: YoungStep,
     mature: MatureStep,
     promote: unsafe fn(&mut PerRun, &mut [Lanes]),
-}
-
-/// [`mature_step`], compiled for one instruction set.
-type MatureStep =
-    unsafe fn(&mut MatureScratch, &mut [Lanes], f64, &[f64], &mut YoungQueue) -> (f64, f64);
-
-macro_rules! mature_kernel {
-    ($name:ident, $vector:ty, $features:literal) => {
-        #[target_feature(enable = $features)]
-        #[inline(never)]
-        unsafe fn $name(
-            scratch: &mut MatureScratch,
-            slot: &mut [Lanes],
-            kappa: f64,
-            x: &[f64],
-            between: &mut YoungQueue,
-        ) -> (f64, f64) {
-            // SAFETY: the caller checked the features.
-            unsafe { mature_step::<$vector>(scratch, slot, kappa, x, between) }
-        }
-    };
-}
-#[cfg(target_arch = "x86_64")]
-mature_kernel!(mature_avx512, simd::Avx512, "avx512f,avx2,fma");
-#[cfg(target_arch = "x86_64")]
-mature_kernel!(mature_avx2, simd::Avx2, "avx2,fma");
-
-#[inline(never)]
-unsafe fn mature_portable(
-    scratch: &mut MatureScratch,
-    slot: &mut [Lanes],
-    kappa: f64,
-    x: &[f64],
-    between: &mut YoungQueue,
-) -> (f64, f64) {
-    // SAFETY: the portable vector needs no CPU feature.
-    unsafe { mature_step::<simd::Portable>(scratch, slot, kappa, x, between) }
 }
 
 impl Kernels {
@@ -441,85 +409,58 @@ impl Kernels {
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-const AVX512: Kernels = Kernels {
-    young: young_step_avx512,
-    mature: mature_avx512,
-    promote: promote_avx512,
-};
-#[cfg(target_arch = "x86_64")]
-const AVX2: Kernels = Kernels {
-    young: young_step_avx2,
-    mature: mature_avx2,
-    promote: promote_avx2,
-};
-const PORTABLE: Kernels = Kernels {
-    young: young_step_portable,
-    mature: mature_portable,
-    promote: promote_portable,
-};
+/// `$name`: the [`Kernels`] of vector type `$vector`, compiled with `$features` (none for the
+/// portable vector).
+macro_rules! kernels {
+    ($name:ident, $vector:ty $(, $features:literal)?) => {
+        const $name: Kernels = {
+            $(#[target_feature(enable = $features)])?
+            #[inline(never)]
+            unsafe fn young(
+                slot: &mut [Lanes],
+                layout: YoungLayout,
+                n: usize,
+                count: Count,
+                y: &[Lanes],
+            ) -> (f64, f64) {
+                // SAFETY: the caller checked the features.
+                unsafe { young_step_of::<$vector>(slot, layout, n, count, y) }
+            }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx2,fma")]
-#[inline(never)]
-unsafe fn promote_avx512(p: &mut PerRun, slot: &mut [Lanes]) {
-    // SAFETY: the caller checked the features.
-    unsafe { promote::<simd::Avx512>(p, slot) }
+            $(#[target_feature(enable = $features)])?
+            #[inline(never)]
+            unsafe fn mature(
+                scratch: &mut MatureScratch,
+                slot: &mut [Lanes],
+                kappa: f64,
+                x: &[f64],
+                between: &mut YoungQueue,
+            ) -> (f64, f64) {
+                // SAFETY: the caller checked the features.
+                unsafe { mature_step::<$vector>(scratch, slot, kappa, x, between) }
+            }
+
+            $(#[target_feature(enable = $features)])?
+            #[inline(never)]
+            unsafe fn promote(p: &mut PerRun, slot: &mut [Lanes]) {
+                // SAFETY: the caller checked the features.
+                unsafe { self::promote::<$vector>(p, slot) }
+            }
+
+            Kernels {
+                young,
+                mature,
+                promote,
+            }
+        };
+    };
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-#[inline(never)]
-unsafe fn promote_avx2(p: &mut PerRun, slot: &mut [Lanes]) {
-    // SAFETY: the caller checked the features.
-    unsafe { promote::<simd::Avx2>(p, slot) }
-}
-
-#[inline(never)]
-unsafe fn promote_portable(p: &mut PerRun, slot: &mut [Lanes]) {
-    // SAFETY: the portable vector needs no CPU feature.
-    unsafe { promote::<simd::Portable>(p, slot) }
-}
-
+kernels!(AVX512, simd::Avx512, "avx512f,avx2,fma");
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx2,fma")]
-#[inline(never)]
-unsafe fn young_step_avx512(
-    slot: &mut [Lanes],
-    layout: YoungLayout,
-    n: usize,
-    count: Count,
-    y: &[Lanes],
-) -> (f64, f64) {
-    // SAFETY: the caller checked the features.
-    unsafe { young_step_of::<simd::Avx512>(slot, layout, n, count, y) }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-#[inline(never)]
-unsafe fn young_step_avx2(
-    slot: &mut [Lanes],
-    layout: YoungLayout,
-    n: usize,
-    count: Count,
-    y: &[Lanes],
-) -> (f64, f64) {
-    // SAFETY: the caller checked the features.
-    unsafe { young_step_of::<simd::Avx2>(slot, layout, n, count, y) }
-}
-
-#[inline(never)]
-unsafe fn young_step_portable(
-    slot: &mut [Lanes],
-    layout: YoungLayout,
-    n: usize,
-    count: Count,
-    y: &[Lanes],
-) -> (f64, f64) {
-    // SAFETY: the portable vector needs no CPU feature.
-    unsafe { young_step_of::<simd::Portable>(slot, layout, n, count, y) }
-}
+kernels!(AVX2, simd::Avx2, "avx2,fma");
+kernels!(PORTABLE, simd::Portable);
 
 /// A frame's young runs waiting for their step, which [`rank_one`] takes one at a time
 /// between its column groups: a mature run's update is one long chain of dependent
@@ -738,7 +679,7 @@ unsafe fn promote<V: Vector>(p: &mut PerRun, slot: &mut [Lanes]) {
     let layout = p.young;
     slot[..p.mature_prior.len()].copy_from_slice(&p.mature_prior);
     let (mean, logdet, mut f) = mature_parts(slot, d, p.header, &p.columns);
-    let mut nothing = YoungQueue::empty(young_step_portable, layout, p.counts);
+    let mut nothing = YoungQueue::empty(PORTABLE.young, layout, p.counts);
     for i in 0..YOUNG {
         let v = &young[LANES * layout.v(i)..LANES * layout.v(i) + d];
         times_prior_factor(&p.whitening, &p.l0, v, &mut p.r);
@@ -1072,7 +1013,7 @@ mod tests {
         let mut slot = p.mature_prior.clone();
         let xs = frames(d, n);
         let mut us = Vec::new();
-        let mut nothing = YoungQueue::empty(young_step_portable, p.young, p.counts);
+        let mut nothing = YoungQueue::empty(PORTABLE.young, p.young, p.counts);
         for (i, x) in xs.chunks(d).enumerate() {
             let kappa = 0.1 + i as f64;
             // SAFETY: the tests only run the vectors this CPU supports.
