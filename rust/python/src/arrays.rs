@@ -1,6 +1,8 @@
 //! Conversions between numpy arrays and the core's row-major slices, with shape errors that
 //! name the argument.
 
+use std::borrow::Cow;
+
 use manigraph_core::Error;
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray, PyUntypedArrayMethods};
 use pyo3::prelude::*;
@@ -30,17 +32,17 @@ pub fn matrix(
     obj: &Bound<'_, PyAny>,
 ) -> PyResult<(Vec<f64>, usize, usize)> {
     with_matrix(py, name, obj, |values, rows, cols| {
-        Ok((values.to_vec(), rows, cols))
+        Ok((values.into_owned(), rows, cols))
     })
 }
 
 /// `f` on a 2-D array-like's values, row-major, with its shape: a C-contiguous float64 array
-/// is read in place (no copy of a long series), anything else copied first.
+/// is lent in place (no copy of a long series), anything else copied once.
 pub fn with_matrix<R>(
     py: Python<'_>,
     name: &str,
     obj: &Bound<'_, PyAny>,
-    f: impl FnOnce(&[f64], usize, usize) -> PyResult<R>,
+    f: impl FnOnce(Cow<'_, [f64]>, usize, usize) -> PyResult<R>,
 ) -> PyResult<R> {
     let arr = as_float_array(py, name, obj)?;
     let ndim: usize = arr.getattr("ndim")?.extract()?;
@@ -50,8 +52,8 @@ pub fn with_matrix<R>(
     let ro = arr.readonly();
     let (rows, cols) = (ro.shape()[0], ro.shape()[1]);
     match ro.as_slice() {
-        Ok(s) if ro.is_c_contiguous() => f(s, rows, cols),
-        _ => f(&row_major(&ro), rows, cols),
+        Ok(s) if ro.is_c_contiguous() => f(Cow::Borrowed(s), rows, cols),
+        _ => f(Cow::Owned(row_major(&ro)), rows, cols),
     }
 }
 

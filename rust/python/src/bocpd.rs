@@ -377,12 +377,13 @@ impl PyBocpd {
     /// Segments a (T, d) series from a fresh state (the GIL is released meanwhile).
     #[pyo3(name = "run")]
     fn run_series(&mut self, py: Python<'_>, x: &Bound<'_, PyAny>) -> PyResult<PySegmentation> {
-        // Read in place: the series is not copied (a long one would cost ~10% of the run).
+        // Read in place: the series is not copied (a long one would cost ~10% of the run). It
+        // must not be written from another thread meanwhile.
         let dim = self.dim();
         let detector = &mut self.detector;
         let inner = with_matrix(py, "X", x, |data, rows, cols| {
             check_dim(dim, rows, cols)?;
-            with_detector!(detector, d => py.detach(|| guarded(|| d.run(data))))
+            with_detector!(detector, d => py.detach(|| guarded(|| d.run(&data))))
         })?;
         Ok(PySegmentation { inner })
     }
@@ -393,9 +394,12 @@ impl PyBocpd {
         py: Python<'py>,
         x: &Bound<'_, PyAny>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let data = self.series(py, x)?;
-        let rows = data.len() / self.dim();
-        let post = with_detector!(&self.detector, d => py.detach(|| guarded(|| d.run_length_posterior(&data))))?;
+        let dim = self.dim();
+        let (post, rows) = with_matrix(py, "X", x, |data, rows, cols| {
+            check_dim(dim, rows, cols)?;
+            let post = with_detector!(&self.detector, d => py.detach(|| guarded(|| d.run_length_posterior(&data))))?;
+            Ok((post, rows))
+        })?;
         let arr = numpy::ndarray::Array2::from_shape_vec((rows, rows), post)
             .expect("T x T by construction");
         Ok(arr.into_pyarray(py))
@@ -406,14 +410,6 @@ impl PyBocpd {
             "Bocpd(d={}, hazard={}, exact={}, lag={})",
             d.dim(), d.options().hazard, d.options().exact, d.options().lag
         ))
-    }
-}
-
-impl PyBocpd {
-    fn series(&self, py: Python<'_>, x: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
-        let (data, rows, cols) = matrix(py, "X", x)?;
-        check_dim(self.dim(), rows, cols)?;
-        Ok(data)
     }
 }
 

@@ -214,47 +214,20 @@ impl PerRun {
         before: &mut [f64; LANES],
         u: &mut [f64; LANES],
     ) {
-        match simd {
-            // SAFETY: `simd` comes from `detect_simd`, which checked these features.
+        let kernels = match simd {
             #[cfg(target_arch = "x86_64")]
-            Simd::Avx512 => unsafe { frame_avx512(self, block, frame, x, before, u) },
+            Simd::Avx512 => AVX512,
             #[cfg(target_arch = "x86_64")]
-            Simd::Avx2 => unsafe { frame_avx2(self, block, frame, x, before, u) },
-            // SAFETY: the portable vector needs no CPU feature.
-            _ => unsafe { frame_any(self, block, frame, x, before, u, PORTABLE) },
-        }
+            Simd::Avx2 => AVX2,
+            _ => PORTABLE,
+        };
+        // SAFETY: `simd` comes from `detect_simd`, which checked the kernels' features (the
+        // portable ones need none).
+        unsafe { (kernels.frame)(self, block, frame, x, before, u) }
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx2,fma")]
-unsafe fn frame_avx512(
-    p: &mut PerRun,
-    block: &mut [Lanes],
-    frame: &FrameLanes,
-    x: &[f64],
-    before: &mut [f64; LANES],
-    u: &mut [f64; LANES],
-) {
-    // SAFETY: the caller checked the features.
-    unsafe { frame_any(p, block, frame, x, before, u, AVX512) }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn frame_avx2(
-    p: &mut PerRun,
-    block: &mut [Lanes],
-    frame: &FrameLanes,
-    x: &[f64],
-    before: &mut [f64; LANES],
-    u: &mut [f64; LANES],
-) {
-    // SAFETY: the caller checked the features.
-    unsafe { frame_any(p, block, frame, x, before, u, AVX2) }
-}
-
-/// The frame's pass, compiled once per instruction set by the wrappers above (`mul_add` is one
+/// The frame's pass, compiled once per instruction set as [`Kernels::frame`] (`mul_add` is one
 /// fused instruction where FMA is enabled and the same rounding elsewhere); the runs' steps are
 /// the `kernels` of that instruction set.
 ///
@@ -270,7 +243,6 @@ unsafe fn frame_any(
     u: &mut [f64; LANES],
     kernels: Kernels,
 ) {
-    let step = kernels.young;
     let d = p.d;
     let young = p.young;
     // Promotions first: they need all of `p`'s scratch.
@@ -331,7 +303,7 @@ unsafe fn frame_any(
         queued,
         slots,
         y: &p.y,
-        ..YoungQueue::empty(step, young, p.counts)
+        ..YoungQueue::empty(kernels.young, young, p.counts)
     };
     let mut scratch = MatureScratch {
         d,
@@ -382,6 +354,10 @@ unsafe fn frame_any(
     }
 }
 
+/// [`frame_any`], compiled for one instruction set.
+type FrameStep =
+    unsafe fn(&mut PerRun, &mut [Lanes], &FrameLanes, &[f64], &mut [f64; LANES], &mut [f64; LANES]);
+
 /// One young step, compiled for one instruction set (see [`young_step_of`]).
 type YoungStep = unsafe fn(&mut [Lanes], YoungLayout, usize, Count, &[Lanes]) -> (f64, f64);
 
@@ -389,12 +365,13 @@ type YoungStep = unsafe fn(&mut [Lanes], YoungLayout, usize, Count, &[Lanes]) ->
 type MatureStep =
     unsafe fn(&mut MatureScratch, &mut [Lanes], f64, &[f64], &mut YoungQueue) -> (f64, f64);
 
-/// The steps of a frame that are not inlined into its pass, each compiled for one instruction
-/// set: a young run's step (called between a mature run's column groups), the mature step and a
-/// promotion (inlined, their code swelled the pass: its prologue spilled every kernel
-/// variant's bounds on every call).
+/// A frame's pass and the steps of a frame that are not inlined into it, each compiled for one
+/// instruction set: a young run's step (called between a mature run's column groups), the
+/// mature step and a promotion (inlined, their code swelled the pass: its prologue spilled
+/// every kernel variant's bounds on every call).
 #[derive(Clone, Copy)]
 struct Kernels {
+    frame: FrameStep,
     young: YoungStep,
     mature: MatureStep,
     promote: unsafe fn(&mut PerRun, &mut [Lanes]),
@@ -414,6 +391,19 @@ impl Kernels {
 macro_rules! kernels {
     ($name:ident, $vector:ty $(, $features:literal)?) => {
         const $name: Kernels = {
+            $(#[target_feature(enable = $features)])?
+            unsafe fn frame(
+                p: &mut PerRun,
+                block: &mut [Lanes],
+                lanes: &FrameLanes,
+                x: &[f64],
+                before: &mut [f64; LANES],
+                u: &mut [f64; LANES],
+            ) {
+                // SAFETY: the caller checked the features.
+                unsafe { frame_any(p, block, lanes, x, before, u, $name) }
+            }
+
             $(#[target_feature(enable = $features)])?
             #[inline(never)]
             unsafe fn young(
@@ -448,6 +438,7 @@ macro_rules! kernels {
             }
 
             Kernels {
+                frame,
                 young,
                 mature,
                 promote,
