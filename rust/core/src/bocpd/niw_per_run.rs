@@ -249,7 +249,7 @@ unsafe fn frame_any(
     for (lane, n) in frame.counts.iter().enumerate() {
         if *n == Some(YOUNG) {
             // SAFETY: the caller guarantees the kernels' CPU features.
-            unsafe { kernels.promote(p, &mut block[lane * p.slot..(lane + 1) * p.slot]) };
+            unsafe { (kernels.promote)(p, &mut block[lane * p.slot..(lane + 1) * p.slot]) };
         }
     }
     // Each lane's slot, split off one after the other (`chunks_exact_mut` would divide by the
@@ -375,15 +375,6 @@ struct Kernels {
     young: YoungStep,
     mature: MatureStep,
     promote: unsafe fn(&mut PerRun, &mut [Lanes]),
-}
-
-impl Kernels {
-    /// # Safety
-    /// The CPU must support the instruction set the kernels were compiled for.
-    unsafe fn promote(self, p: &mut PerRun, slot: &mut [Lanes]) {
-        // SAFETY: the caller guarantees the CPU features.
-        unsafe { (self.promote)(p, slot) }
-    }
 }
 
 /// `$name`: the [`Kernels`] of vector type `$vector`, compiled with `$features` (none for the
