@@ -161,12 +161,21 @@ fn cholesky_packed(a: &[f64], d: usize) -> Result<Vec<f64>> {
 }
 
 /// The NIW observation model for BOCPD: a block holds, for `LANES` runs at once,
-/// `[mean (d) | 1/L_kk (d) | column scales s (d) | log det Psi (1) | M packed by columns
-/// (d(d+1)/2)]`, where `L[i, k] = s_k M[i, k]`.
+/// `[mean (d) | D (d) | log det Psi (1) | L below its unit diagonal, packed by columns
+/// (d(d-1)/2)]`, the scale as `Psi = L D L^T`.
+///
+/// Why `L D L^T` and not a Cholesky factor: its rank-one update (Gill, Golub, Murray and
+/// Saunders' method C1) takes two fused multiply-adds per element and one division per column,
+/// where the Cholesky update takes three operations per element and a square root and a
+/// division per column; across a block's lanes the per-element work is what counts.
 #[derive(Debug, Clone)]
 pub struct NiwModel {
     prior: NiwPrior,
     prior_slot: Vec<f64>,
+    /// The prior as a scaled Cholesky factor, the layout [`PerRun`] starts from:
+    /// `[mean (d) | 1/L_kk (d) | column scales, all 1 (d) | log det Psi (1) | L packed by
+    /// columns (d(d+1)/2)]`.
+    cholesky_prior: Vec<f64>,
     /// `log_const[n]`: the part of the log predictive that depends only on the run's count n.
     log_const: Vec<f64>,
     /// Per frame of a pass (`F x d`), the residuals `x - mean` of a block's runs, then their
@@ -182,28 +191,28 @@ impl NiwModel {
     pub fn new(prior: NiwPrior) -> Self {
         let d = prior.dim();
         let chol = cholesky_packed(&prior.scale, d).expect("validated by NiwPrior::new");
+        let diag: Vec<f64> = (0..d).map(|k| chol[packed_offset(d, k)]).collect();
+        let logdet: f64 = diag.iter().map(|l| 2.0 * l.ln()).sum();
+
         let mut slot = Vec::with_capacity(slot_len(d));
         slot.extend_from_slice(&prior.mean);
-        let mut off = 0;
-        for k in 0..d {
-            slot.push(1.0 / chol[off]);
-            off += d - k;
-        }
-        slot.extend(std::iter::repeat_n(1.0, d));
-        let logdet: f64 = {
-            let mut s = 0.0;
-            let mut off = 0;
-            for k in 0..d {
-                s += 2.0 * chol[off].ln();
-                off += d - k;
-            }
-            s
-        };
+        slot.extend(diag.iter().map(|l| l * l));
         slot.push(logdet);
-        slot.extend_from_slice(&chol);
+        for (k, l_kk) in diag.iter().enumerate() {
+            let off = packed_offset(d, k);
+            slot.extend(chol[off + 1..off + d - k].iter().map(|l| l / l_kk));
+        }
+
+        let mut cholesky_prior = Vec::with_capacity(3 * d + 1 + chol.len());
+        cholesky_prior.extend_from_slice(&prior.mean);
+        cholesky_prior.extend(diag.iter().map(|l| 1.0 / l));
+        cholesky_prior.extend(std::iter::repeat_n(1.0, d));
+        cholesky_prior.push(logdet);
+        cholesky_prior.extend_from_slice(&chol);
         Self {
             prior,
             prior_slot: slot,
+            cholesky_prior,
             log_const: Vec::new(),
             scratch: vec![Lanes::ZERO; d],
             simd: detect_simd(),
@@ -213,6 +222,12 @@ impl NiwModel {
 
     pub fn prior(&self) -> &NiwPrior {
         &self.prior
+    }
+
+    /// The prior as a scaled Cholesky factor (see the field).
+    #[cfg(test)]
+    pub(super) fn cholesky_prior(&self) -> &[f64] {
+        &self.cholesky_prior
     }
 
     fn log_constant(&mut self, n: usize) -> f64 {
@@ -248,7 +263,17 @@ pub(super) fn as_doubles(block: &mut [Lanes]) -> &mut [f64] {
 }
 
 fn slot_len(d: usize) -> usize {
-    3 * d + 1 + d * (d + 1) / 2
+    2 * d + 1 + d * (d - 1) / 2
+}
+
+/// Where column k starts in a lower triangle packed by columns, diagonal included.
+fn packed_offset(d: usize, k: usize) -> usize {
+    k * d - k * k.saturating_sub(1) / 2
+}
+
+/// Where column k starts in a lower triangle packed by columns without its diagonal.
+fn below_diagonal_offset(d: usize, k: usize) -> usize {
+    k * (d - 1) - k * k.saturating_sub(1) / 2
 }
 
 impl ConjugateModel for NiwModel {
@@ -281,7 +306,7 @@ impl ConjugateModel for NiwModel {
     fn expect_few_runs(&mut self, few: bool) {
         let d = self.prior.dim();
         self.per_run = (few && PerRun::worth_it(d))
-            .then(|| Box::new(PerRun::new(d, self.prior.kappa, &self.prior_slot)));
+            .then(|| Box::new(PerRun::new(d, self.prior.kappa, &self.cholesky_prior)));
     }
 
     fn frames_per_call(&self) -> usize {
@@ -445,16 +470,16 @@ unsafe fn absorb_any<V: Vector, const F: usize>(
 }
 
 /// Absorbs `F` frames `xs` (row-major), one after another, into every run of a block: per
-/// frame the mean update, then the fused forward solve and rank-one Cholesky update `L L^T +=
-/// w w^T / b0` with `w = x - mean`, `b0 = (kappa+1)/kappa`. Returns per frame `u = ln(b_d /
-/// b0) = ln(1 + |L^-1 w|^2 / b0)`, which is both the predictive's Mahalanobis term and the
+/// frame the mean update, then the fused forward solve and rank-one update `L D L^T += alpha_0
+/// w w^T` with `w = x - mean`, `alpha_0 = kappa / (kappa + 1)`. Returns per frame `u = ln(1 +
+/// alpha_0 |w|^2_Psi^-1)`, which is both the predictive's Mahalanobis term and the
 /// log-determinant increment, and the log-determinant before the frame.
 ///
-/// Column k, with `L[:, k] = s_k M[:, k]`: `z_k = w_k / L_kk`, `b_{k+1} = b_k + z_k^2`; `w`
-/// loses `z_k L[:, k] = (z_k s_k) M[:, k]` for the solve, and the new column `t_k (b_k L[:, k] +
-/// z_k w)` is stored as `M[:, k] = (b_k s_k) M[:, k] + z_k w` with `s_k = t_k`, `t_k =
-/// 1/sqrt(b_k b_{k+1})`. Only `z` and `b` carry from column to column; each step of that
-/// recurrence serves all `LANES` runs of the block.
+/// Column k (method C1): `p = w_k`, `D_k' = D_k + alpha_k p^2`, `beta = alpha_k p / D_k'`,
+/// `alpha_{k+1} = alpha_k D_k / D_k'`; below the diagonal `w_i -= p L_ik` (the forward solve)
+/// and `L_ik += beta w_i` with the new `w_i`. Only `alpha` carries from column to column, and
+/// `det Psi' / det Psi = prod D_k' / D_k = alpha_0 / alpha_d`, so `u = ln(alpha_0 / alpha_d)`.
+/// Each step of that recurrence serves all `LANES` runs of the block.
 ///
 /// Frame f's column k needs the column as frame f-1 left it and frame f's residual as columns
 /// 0..k-1 left it, so the frames pass as a wavefront, each one column behind the one before: a
@@ -478,13 +503,11 @@ unsafe fn absorb<V: Vector, const F: usize, const FRESH: bool>(
 ) -> PassOut<F> {
     let d = xs.len() / F;
     let (mean, rest) = block.split_at_mut(d);
-    let (inv_diag, rest) = rest.split_at_mut(d);
-    let (scales, rest) = rest.split_at_mut(d);
-    let (logdet, packed) = rest.split_at_mut(1);
+    let (diag, rest) = rest.split_at_mut(d);
+    let (logdet, unit) = rest.split_at_mut(1);
     let (p_mean, p_rest) = prior.split_at(d);
-    let (p_inv, p_rest) = p_rest.split_at(d);
-    let (p_scales, p_rest) = p_rest.split_at(d);
-    let (p_logdet, p_packed) = p_rest.split_at(1);
+    let (p_diag, p_rest) = p_rest.split_at(d);
+    let (p_logdet, p_unit) = p_rest.split_at(1);
     // SAFETY (for every `reset`): the caller guarantees V's CPU features.
     let reset = |v: V, f: usize, p: f64| unsafe {
         match fresh[f] {
@@ -495,11 +518,10 @@ unsafe fn absorb<V: Vector, const F: usize, const FRESH: bool>(
     unsafe {
         let one = V::splat(1.0);
         let zero = V::splat(0.0);
-        let mut b0 = [zero; F];
+        let mut alpha0 = [zero; F];
         for f in 0..F {
             let kappa = V::load(&kappa[f]);
-            let kp1 = kappa.add(one);
-            let inv_kp1 = one.div(kp1);
+            let inv_kp1 = one.div(kappa.add(one));
             let x = &xs[f * d..(f + 1) * d];
             let wf = &mut w[f * d..(f + 1) * d];
             for (((wi, mi), xi), pm) in wf.iter_mut().zip(mean.iter_mut()).zip(x).zip(p_mean) {
@@ -508,40 +530,39 @@ unsafe fn absorb<V: Vector, const F: usize, const FRESH: bool>(
                 r.store(wi);
                 r.fma(inv_kp1, m).store(mi);
             }
-            b0[f] = kp1.div(kappa);
+            alpha0[f] = kappa.mul(inv_kp1);
         }
-        let mut b = b0;
+        let mut alpha = alpha0;
         // Frame f works on column `step - f`: frame f's column k waits for frame f-1's column k
-        // (the diagonal and scale it leaves) and for frame f's own column k-1 (the residual),
-        // both finished a step earlier. The frames of one step are independent, so their
-        // serial square roots and divisions overlap instead of queueing one behind another,
-        // and a column stays in L1 while the F frames pass it one step apart.
+        // (the diagonal it leaves) and for frame f's own column k-1 (the residual), both
+        // finished a step earlier. The frames of one step are independent, so their serial
+        // divisions overlap instead of queueing one behind another, and a column stays in L1
+        // while the F frames pass it one step apart.
         for step in 0..d + F - 1 {
             for f in 0..F.min(step + 1) {
                 let k = step - f;
                 if k >= d {
                     continue;
                 }
-                let inv_k = reset(V::load(&inv_diag[k]), f, p_inv[k]);
-                let s_k = reset(V::load(&scales[k]), f, p_scales[k]);
+                let d_k = reset(V::load(&diag[k]), f, p_diag[k]);
                 let wf = &mut w[f * d + k..(f + 1) * d];
-                let z = V::load(&wf[0]).mul(inv_k);
-                let b1 = z.fma(z, b[f]);
-                let neg_e = zero.sub(z.mul(s_k));
-                let c = b[f].mul(s_k);
-                let t = one.div(b[f].mul(b1).sqrt());
-                let off = k * d - k * k.saturating_sub(1) / 2;
-                let col = &mut packed[off..off + d - k];
-                let p_col = &p_packed[off..off + d - k];
-                for ((mi, wi), pm) in col.iter_mut().zip(wf.iter_mut()).zip(p_col) {
-                    let mo = reset(V::load(mi), f, *pm);
-                    let wo = V::load(wi);
-                    neg_e.fma(mo, wo).store(wi);
-                    z.fma(wo, c.mul(mo)).store(mi);
+                let p = V::load(&wf[0]);
+                let ap = alpha[f].mul(p);
+                let d_new = ap.fma(p, d_k);
+                let inv = one.div(d_new);
+                let beta = ap.mul(inv);
+                alpha[f] = alpha[f].mul(d_k.mul(inv));
+                d_new.store(&mut diag[k]);
+                let neg_p = zero.sub(p);
+                let off = below_diagonal_offset(d, k);
+                let col = &mut unit[off..off + d - 1 - k];
+                let p_col = &p_unit[off..off + d - 1 - k];
+                for ((li, wi), pl) in col.iter_mut().zip(wf[1..].iter_mut()).zip(p_col) {
+                    let l = reset(V::load(li), f, *pl);
+                    let wn = neg_p.fma(l, V::load(wi));
+                    wn.store(wi);
+                    beta.fma(wn, l).store(li);
                 }
-                t.store(&mut scales[k]);
-                inv_k.mul(b[f].mul(t)).store(&mut inv_diag[k]);
-                b[f] = b1;
             }
         }
         let mut u = [Lanes::ZERO; F];
@@ -549,7 +570,7 @@ unsafe fn absorb<V: Vector, const F: usize, const FRESH: bool>(
         let mut ld = logdet[0];
         for f in 0..F {
             let mut ratio = Lanes::ZERO;
-            b[f].div(b0[f]).store(&mut ratio);
+            alpha0[f].div(alpha[f]).store(&mut ratio);
             u[f] = ratio.map(f64::ln);
             if let Some(lane) = fresh[f]
                 && FRESH
@@ -641,20 +662,22 @@ mod tests {
                     a2[i * d + j] += k / (k + 1.0) * x[i] * x[j];
                 }
             }
+            // L D L^T of the refactorised scale: D_k = C_kk^2, L[:, k] = C[:, k] / C_kk.
             let expected = cholesky_packed(&a2, d).unwrap();
-            let scales: Vec<f64> = block[2 * d..3 * d].iter().map(|v| v.0[lane]).collect();
-            let mut got: Vec<f64> = block[3 * d + 1..].iter().map(|v| v.0[lane]).collect();
-            let mut off = 0;
-            for (k, s) in scales.iter().enumerate() {
-                got[off..off + d - k].iter_mut().for_each(|m| *m *= s);
-                off += d - k;
-            }
-            for (g, e) in got.iter().zip(&expected) {
-                assert!((g - e).abs() < 1e-12, "lane {lane}: {g} vs {e}");
-            }
-            let l = dense_from_packed(&expected, d);
             for k in 0..d {
-                assert!((block[d + k].0[lane] - 1.0 / l[k * d + k]).abs() < 1e-12);
+                let (off, c_kk) = (packed_offset(d, k), expected[packed_offset(d, k)]);
+                let got = block[d + k].0[lane];
+                assert!((got - c_kk * c_kk).abs() < 1e-12 * got, "lane {lane} D_{k}");
+                let below = below_diagonal_offset(d, k);
+                for i in 1..d - k {
+                    let got = block[2 * d + 1 + below + i - 1].0[lane];
+                    let e = expected[off + i] / c_kk;
+                    assert!(
+                        (got - e).abs() < 1e-12,
+                        "lane {lane}: L[{}, {k}] {got} vs {e}",
+                        k + i
+                    );
+                }
             }
             // u = ln(1 + x^T a^-1 x k/(k+1)).
             let old = cholesky_packed(&a, d).unwrap();

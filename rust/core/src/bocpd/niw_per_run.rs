@@ -117,7 +117,8 @@ impl PerRun {
         d >= 16
     }
 
-    /// `prior_slot`: the prior's statistics in the block layout, one run (`NiwModel`'s).
+    /// `prior_slot`: the prior as a scaled Cholesky factor, one run (`NiwModel`'s
+    /// `cholesky_prior`).
     pub fn new(d: usize, kappa0: f64, prior_slot: &[f64]) -> Self {
         let mean = &prior_slot[..d];
         let inv_diag = prior_slot[d..2 * d].to_vec();
@@ -979,7 +980,7 @@ unsafe fn in_memory<V: Vector>(
 mod tests {
     use super::*;
     use crate::bocpd::model::detect_simd;
-    use crate::bocpd::{ConjugateModel, NiwModel, NiwPrior};
+    use crate::bocpd::{NiwModel, NiwPrior};
 
     fn frames(d: usize, n: usize) -> Vec<f64> {
         (0..n * d)
@@ -991,7 +992,7 @@ mod tests {
     /// memory, and every u on the way.
     fn mature_after<V: Vector>(d: usize, n: usize, in_mem: bool) -> (Vec<Lanes>, Vec<f64>) {
         let model = NiwModel::new(NiwPrior::default_for(d).unwrap());
-        let mut p = PerRun::new(d, 0.1, model.prior_slot());
+        let mut p = PerRun::new(d, 0.1, model.cholesky_prior());
         let mut slot = p.mature_prior.clone();
         let xs = frames(d, n);
         let mut us = Vec::new();
@@ -1045,7 +1046,7 @@ mod tests {
             ub.iter().map(|u| u.to_bits()).collect::<Vec<_>>()
         );
         let model = NiwModel::new(NiwPrior::default_for(d).unwrap());
-        let p = PerRun::new(d, 0.1, model.prior_slot());
+        let p = PerRun::new(d, 0.1, model.cholesky_prior());
         assert!(a == b, "registers and memory differ");
         for (k, &first) in p.columns.iter().enumerate() {
             let chunks = d.div_ceil(LANES) - k / LANES;

@@ -16,7 +16,6 @@ pub trait Vector: Copy {
     unsafe fn div(self, o: Self) -> Self;
     /// `self * b + c`.
     unsafe fn fma(self, b: Self, c: Self) -> Self;
-    unsafe fn sqrt(self) -> Self;
     /// `self` with lane `lane` replaced by `v`.
     unsafe fn with_lane(self, lane: usize, v: f64) -> Self;
     /// Lane `lane` in every lane.
@@ -78,14 +77,6 @@ impl Vector for Portable {
         let mut out = [0.0; LANES];
         for (((r, a), b), c) in out.iter_mut().zip(self.0).zip(b.0).zip(c.0) {
             *r = a * b + c;
-        }
-        Portable(out)
-    }
-    #[inline(always)]
-    unsafe fn sqrt(self) -> Self {
-        let mut out = self.0;
-        for v in &mut out {
-            *v = v.sqrt();
         }
         Portable(out)
     }
@@ -156,10 +147,6 @@ mod x86 {
         #[inline(always)]
         unsafe fn fma(self, b: Self, c: Self) -> Self {
             unsafe { Avx512(_mm512_fmadd_pd(self.0, b.0, c.0)) }
-        }
-        #[inline(always)]
-        unsafe fn sqrt(self) -> Self {
-            unsafe { Avx512(_mm512_sqrt_pd(self.0)) }
         }
         #[inline(always)]
         unsafe fn with_lane(self, lane: usize, v: f64) -> Self {
@@ -249,10 +236,6 @@ mod x86 {
                     _mm256_fmadd_pd(self.1, b.1, c.1),
                 )
             }
-        }
-        #[inline(always)]
-        unsafe fn sqrt(self) -> Self {
-            unsafe { Avx2(_mm256_sqrt_pd(self.0), _mm256_sqrt_pd(self.1)) }
         }
         #[inline(always)]
         unsafe fn with_lane(self, lane: usize, v: f64) -> Self {
