@@ -7,9 +7,10 @@
 Samples/s are wall-clock over the whole series through each package's Python API, one thread,
 the best of three runs (this machine's speed varies between runs).
 GFLOP/s counts the arithmetic of the rank-one kernel actually run (run-length updates times
-~2.5 d^2 + 13 d flops) against a peak you pass with --peak-gflops (default 55, the figure quoted
-for one core of this machine's kind); not for default mode from d = 16, whose young runs are
-updated in low rank.
+2 d^2 + 9 d flops: two fused multiply-adds per element of the L D L^T factor below its
+diagonal, eight operations per column, three per channel for the mean) against a peak you
+pass with --peak-gflops (default 55, the figure quoted for one core of this machine's kind);
+not for default mode from d = 16, whose young runs are updated in low rank.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ def series(rows: int, d: int, seed: int = 7) -> np.ndarray:
 
 
 def flops_per_update(d: int) -> float:
-    return 2.5 * d * d + 13 * d
+    return 2.0 * d * d + 9 * d
 
 
 REPEATS = 3

@@ -161,7 +161,7 @@ fn cholesky_packed(a: &[f64], d: usize) -> Result<Vec<f64>> {
 }
 
 /// The NIW observation model for BOCPD: a block holds, for `LANES` runs at once,
-/// `[mean (d) | D (d) | log det Psi (1) | L below its unit diagonal, packed by columns
+/// `[mean (d) | D (d) | log det Psi (1) | L below its unit diagonal, packed by rows
 /// (d(d-1)/2)]`, the scale as `Psi = L D L^T`.
 ///
 /// Why `L D L^T` and not a Cholesky factor: its rank-one update (Gill, Golub, Murray and
@@ -178,8 +178,8 @@ pub struct NiwModel {
     cholesky_prior: Vec<f64>,
     /// `log_const[n]`: the part of the log predictive that depends only on the run's count n.
     log_const: Vec<f64>,
-    /// Per frame of a pass (`F x d`), the residuals `x - mean` of a block's runs, then their
-    /// partial forward solves.
+    /// Per frame of a pass (`F x d` each): the residuals `x - mean` of a block's runs, then
+    /// their forward solves; the columns' `-p` and `beta` (see [`absorb`]).
     scratch: Vec<Lanes>,
     simd: Simd,
     /// Set when the detector keeps few runs: each run stored on its own (see `niw_per_run`)
@@ -198,9 +198,8 @@ impl NiwModel {
         slot.extend_from_slice(&prior.mean);
         slot.extend(diag.iter().map(|l| l * l));
         slot.push(logdet);
-        for (k, l_kk) in diag.iter().enumerate() {
-            let off = packed_offset(d, k);
-            slot.extend(chol[off + 1..off + d - k].iter().map(|l| l / l_kk));
+        for i in 1..d {
+            slot.extend((0..i).map(|k| chol[packed_offset(d, k) + i - k] / diag[k]));
         }
 
         let mut cholesky_prior = Vec::with_capacity(3 * d + 1 + chol.len());
@@ -214,7 +213,7 @@ impl NiwModel {
             prior_slot: slot,
             cholesky_prior,
             log_const: Vec::new(),
-            scratch: vec![Lanes::ZERO; d],
+            scratch: vec![Lanes::ZERO; 3 * d],
             simd: detect_simd(),
             per_run: None,
         }
@@ -271,9 +270,9 @@ fn packed_offset(d: usize, k: usize) -> usize {
     k * d - k * k.saturating_sub(1) / 2
 }
 
-/// Where column k starts in a lower triangle packed by columns without its diagonal.
-fn below_diagonal_offset(d: usize, k: usize) -> usize {
-    k * (d - 1) - k * k.saturating_sub(1) / 2
+/// Where row i starts in a lower triangle packed by rows without its diagonal.
+fn row_start(i: usize) -> usize {
+    i * i.saturating_sub(1) / 2
 }
 
 impl ConjugateModel for NiwModel {
@@ -314,13 +313,9 @@ impl ConjugateModel for NiwModel {
             // Each run's statistics are touched once per frame, and only its own.
             return 1;
         }
-        // Beyond a third of L1, a block is worth keeping in cache for several frames; below,
-        // it stays there anyway and the chunk's bookkeeping would be the only change.
-        if self.block_len() * std::mem::size_of::<Lanes>() > 16 * 1024 {
-            2 * MAX_FRAMES_PER_PASS
-        } else {
-            1
-        }
+        // A pass loads and stores each element of a block once for all its frames, so
+        // frames go through together even when the block would stay in L1 anyway.
+        2 * MAX_FRAMES_PER_PASS
     }
 
     fn predict_and_absorb(
@@ -357,12 +352,12 @@ impl ConjugateModel for NiwModel {
     }
 }
 
-/// At most this many frames go through a block together (passes of 4, 2 and 1 frames are
-/// compiled): the block's factors are read from memory once for all of them and stay in L1
-/// while the frames pass, one column apart (`run` feeds a series in chunks; `update` one frame
-/// at a time). The frames' residuals take 4 d vectors of L1 (13 KiB at d = 50); 8 frames
-/// measured no faster at d = 50 and would crowd L1 out at larger d.
-pub const MAX_FRAMES_PER_PASS: usize = 4;
+/// At most this many frames go through a block together (passes of 8, 2 and 1 frames are
+/// compiled): each element of the block is loaded and stored once for all of them, while their
+/// residuals wait in registers (`run` feeds a series in chunks; `update` one frame at a time).
+/// At d = 50, 8 frames in tiles of 2 rows measured 6% faster than 4 frames in tiles of 4 rows,
+/// and 12 frames no faster.
+pub const MAX_FRAMES_PER_PASS: usize = 8;
 
 impl NiwModel {
     /// The first `F` of `frames` through one block (see [`absorb`]); returns `F`.
@@ -382,10 +377,10 @@ impl NiwModel {
             }
             *fr = frame.fresh;
         }
-        if self.scratch.len() < F * d {
-            self.scratch.resize(F * d, Lanes::ZERO);
+        if self.scratch.len() < 3 * F * d {
+            self.scratch.resize(3 * F * d, Lanes::ZERO);
         }
-        let w = &mut self.scratch[..F * d];
+        let w = &mut self.scratch[..3 * F * d];
         let xs = &xs[..F * d];
         let p = &self.prior_slot;
         let any_fresh = fresh.iter().any(Option::is_some);
@@ -469,33 +464,38 @@ unsafe fn absorb_any<V: Vector, const F: usize>(
     }
 }
 
+/// Rows of a tile in [`absorb`]: their residuals for all `F` frames stay in registers while
+/// the tile's rows of `L` pass (16 of AVX-512's 32 registers at `F` = 8).
+const TILE_ROWS: usize = 2;
+
 /// Absorbs `F` frames `xs` (row-major), one after another, into every run of a block: per
 /// frame the mean update, then the fused forward solve and rank-one update `L D L^T += alpha_0
 /// w w^T` with `w = x - mean`, `alpha_0 = kappa / (kappa + 1)`. Returns per frame `u = ln(1 +
 /// alpha_0 |w|^2_Psi^-1)`, which is both the predictive's Mahalanobis term and the
 /// log-determinant increment, and the log-determinant before the frame.
 ///
-/// Column k (method C1): `p = w_k`, `D_k' = D_k + alpha_k p^2`, `beta = alpha_k p / D_k'`,
+/// Column k (method C1): `p = w_k`, `D_k' = D_k + alpha_k p^2`, `beta_k = alpha_k p / D_k'`,
 /// `alpha_{k+1} = alpha_k D_k / D_k'`; below the diagonal `w_i -= p L_ik` (the forward solve)
-/// and `L_ik += beta w_i` with the new `w_i`. Only `alpha` carries from column to column, and
-/// `det Psi' / det Psi = prod D_k' / D_k = alpha_0 / alpha_d`, so `u = ln(alpha_0 / alpha_d)`.
-/// Each step of that recurrence serves all `LANES` runs of the block.
+/// and `L_ik += beta_k w_i` with the new `w_i`. `det Psi' / det Psi = prod D_k' / D_k =
+/// alpha_0 / alpha_d`, so `u = ln(alpha_0 / alpha_d)`. Each step serves all `LANES` runs of
+/// the block.
 ///
-/// Frame f's column k needs the column as frame f-1 left it and frame f's residual as columns
-/// 0..k-1 left it, so the frames pass as a wavefront, each one column behind the one before: a
-/// column is fetched from memory once for all `F` frames and stays in L1 while they pass it,
-/// the frames' residuals (`w`, `F x d`) stay in L1 too, and the arithmetic is exactly that of
-/// `F` single-frame passes.
+/// The update runs left-looking, [`TILE_ROWS`] rows at a time: row i needs only the columns'
+/// `p` and `beta` of rows above it, so a tile's residuals stay in registers across its rows of
+/// `L`, and each element of `L` is loaded and stored once for all `F` frames, which pass it one
+/// after another (frame f sees it as frame f-1 left it). Stores, not arithmetic, bound the
+/// column-by-column order: two per element per frame, against one per element here. The
+/// arithmetic is exactly that of `F` single-frame passes.
 ///
 /// With `FRESH`, lane `fresh[f]` is read as the prior (`prior` is the prior's slot, element
-/// by element) wherever frame f loads the block, which restarts that lane inside the pass.
+/// by element) wherever frame f reads the block, which restarts that lane inside the pass.
 ///
 /// # Safety
 /// The CPU must support `V`'s instructions.
 #[inline(always)]
 unsafe fn absorb<V: Vector, const F: usize, const FRESH: bool>(
     block: &mut [Lanes],
-    w: &mut [Lanes],
+    scratch: &mut [Lanes],
     xs: &[f64],
     kappa: &[Lanes; F],
     fresh: &[Option<usize>; F],
@@ -508,24 +508,25 @@ unsafe fn absorb<V: Vector, const F: usize, const FRESH: bool>(
     let (p_mean, p_rest) = prior.split_at(d);
     let (p_diag, p_rest) = p_rest.split_at(d);
     let (p_logdet, p_unit) = p_rest.split_at(1);
-    // SAFETY (for every `reset`): the caller guarantees V's CPU features.
-    let reset = |v: V, f: usize, p: f64| unsafe {
-        match fresh[f] {
-            Some(lane) if FRESH => v.with_lane(lane, p),
-            _ => v,
-        }
+    let (w, rest) = scratch.split_at_mut(F * d);
+    let (neg_p, beta) = rest.split_at_mut(F * d);
+    let tile = Tile {
+        d,
+        fresh,
+        p_unit,
+        p_diag,
     };
     unsafe {
         let one = V::splat(1.0);
-        let zero = V::splat(0.0);
-        let mut alpha0 = [zero; F];
+        let mut alpha0 = [one; F];
         for f in 0..F {
             let kappa = V::load(&kappa[f]);
             let inv_kp1 = one.div(kappa.add(one));
             let x = &xs[f * d..(f + 1) * d];
             let wf = &mut w[f * d..(f + 1) * d];
             for (((wi, mi), xi), pm) in wf.iter_mut().zip(mean.iter_mut()).zip(x).zip(p_mean) {
-                let m = reset(V::load(mi), f, *pm);
+                let m = V::load(mi);
+                let m = if FRESH { tile.reset(m, f, *pm) } else { m };
                 let r = V::splat(*xi).sub(m);
                 r.store(wi);
                 r.fma(inv_kp1, m).store(mi);
@@ -533,37 +534,13 @@ unsafe fn absorb<V: Vector, const F: usize, const FRESH: bool>(
             alpha0[f] = kappa.mul(inv_kp1);
         }
         let mut alpha = alpha0;
-        // Frame f works on column `step - f`: frame f's column k waits for frame f-1's column k
-        // (the diagonal it leaves) and for frame f's own column k-1 (the residual), both
-        // finished a step earlier. The frames of one step are independent, so their serial
-        // divisions overlap instead of queueing one behind another, and a column stays in L1
-        // while the F frames pass it one step apart.
-        for step in 0..d + F - 1 {
-            for f in 0..F.min(step + 1) {
-                let k = step - f;
-                if k >= d {
-                    continue;
-                }
-                let d_k = reset(V::load(&diag[k]), f, p_diag[k]);
-                let wf = &mut w[f * d + k..(f + 1) * d];
-                let p = V::load(&wf[0]);
-                let ap = alpha[f].mul(p);
-                let d_new = ap.fma(p, d_k);
-                let inv = one.div(d_new);
-                let beta = ap.mul(inv);
-                alpha[f] = alpha[f].mul(d_k.mul(inv));
-                d_new.store(&mut diag[k]);
-                let neg_p = zero.sub(p);
-                let off = below_diagonal_offset(d, k);
-                let col = &mut unit[off..off + d - 1 - k];
-                let p_col = &p_unit[off..off + d - 1 - k];
-                for ((li, wi), pl) in col.iter_mut().zip(wf[1..].iter_mut()).zip(p_col) {
-                    let l = reset(V::load(li), f, *pl);
-                    let wn = neg_p.fma(l, V::load(wi));
-                    wn.store(wi);
-                    beta.fma(wn, l).store(li);
-                }
-            }
+        let mut i0 = 0;
+        while i0 + TILE_ROWS <= d {
+            tile.rows::<V, F, TILE_ROWS, FRESH>(i0, unit, diag, w, neg_p, beta, &mut alpha);
+            i0 += TILE_ROWS;
+        }
+        for i in i0..d {
+            tile.rows::<V, F, 1, FRESH>(i, unit, diag, w, neg_p, beta, &mut alpha);
         }
         let mut u = [Lanes::ZERO; F];
         let mut before = [Lanes::ZERO; F];
@@ -582,6 +559,110 @@ unsafe fn absorb<V: Vector, const F: usize, const FRESH: bool>(
         }
         logdet[0] = ld;
         (u, before)
+    }
+}
+
+/// What a tile of [`absorb`] reads besides the block: the pass's restarts and the prior.
+struct Tile<'a, const F: usize> {
+    d: usize,
+    fresh: &'a [Option<usize>; F],
+    p_unit: &'a [f64],
+    p_diag: &'a [f64],
+}
+
+impl<const F: usize> Tile<'_, F> {
+    /// `v` as frame f reads it: the prior's `p` in a lane that restarts at frame f.
+    #[inline(always)]
+    unsafe fn reset<V: Vector>(&self, v: V, f: usize, p: f64) -> V {
+        match self.fresh[f] {
+            // SAFETY: the caller guarantees V's CPU features.
+            Some(lane) => unsafe { v.with_lane(lane, p) },
+            None => v,
+        }
+    }
+
+    /// Rows `i0..i0 + R` of the update for all frames: first their elements left of the tile
+    /// (whose columns' `-p` and `beta` are known), with the residuals in registers, then the
+    /// triangle inside the tile and each row's diagonal, which gives its column's `-p`, `beta`
+    /// and the next `alpha`.
+    ///
+    /// # Safety
+    /// The CPU must support `V`'s instructions.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    unsafe fn rows<V: Vector, const G: usize, const R: usize, const FRESH: bool>(
+        &self,
+        i0: usize,
+        unit: &mut [Lanes],
+        diag: &mut [Lanes],
+        w: &mut [Lanes],
+        neg_p: &mut [Lanes],
+        beta: &mut [Lanes],
+        alpha: &mut [V; G],
+    ) {
+        let d = self.d;
+        unsafe {
+            let mut r: [[V; R]; G] =
+                std::array::from_fn(|f| std::array::from_fn(|j| V::load(&w[f * d + i0 + j])));
+            let starts: [usize; R] = std::array::from_fn(|j| row_start(i0 + j));
+            for k in 0..i0 {
+                let mut l: [V; R] = std::array::from_fn(|j| V::load(&unit[starts[j] + k]));
+                for f in 0..G {
+                    if FRESH {
+                        for j in 0..R {
+                            l[j] = self.reset(l[j], f, self.p_unit[starts[j] + k]);
+                        }
+                    }
+                    let np = V::load(&neg_p[f * d + k]);
+                    let b = V::load(&beta[f * d + k]);
+                    for j in 0..R {
+                        r[f][j] = np.fma(l[j], r[f][j]);
+                        l[j] = b.fma(r[f][j], l[j]);
+                    }
+                }
+                for j in 0..R {
+                    l[j].store(&mut unit[starts[j] + k]);
+                }
+            }
+            for (f, rf) in r.iter().enumerate() {
+                for (j, v) in rf.iter().enumerate() {
+                    v.store(&mut w[f * d + i0 + j]);
+                }
+            }
+            let zero = V::splat(0.0);
+            let one = V::splat(1.0);
+            for (j, start) in starts.iter().enumerate() {
+                let i = i0 + j;
+                for k in i0..i {
+                    let mut l = V::load(&unit[start + k]);
+                    for f in 0..G {
+                        if FRESH {
+                            l = self.reset(l, f, self.p_unit[start + k]);
+                        }
+                        let wi = &mut w[f * d + i];
+                        let wn = V::load(&neg_p[f * d + k]).fma(l, V::load(wi));
+                        wn.store(wi);
+                        l = V::load(&beta[f * d + k]).fma(wn, l);
+                    }
+                    l.store(&mut unit[start + k]);
+                }
+                let mut d_i = V::load(&diag[i]);
+                for f in 0..G {
+                    if FRESH {
+                        d_i = self.reset(d_i, f, self.p_diag[i]);
+                    }
+                    let p = V::load(&w[f * d + i]);
+                    let ap = alpha[f].mul(p);
+                    let d_new = ap.fma(p, d_i);
+                    let inv = one.div(d_new);
+                    ap.mul(inv).store(&mut beta[f * d + i]);
+                    zero.sub(p).store(&mut neg_p[f * d + i]);
+                    alpha[f] = alpha[f].mul(d_i.mul(inv));
+                    d_i = d_new;
+                }
+                d_i.store(&mut diag[i]);
+            }
+        }
     }
 }
 
@@ -639,7 +720,7 @@ mod tests {
         let x: Vec<f64> = (0..d)
             .map(|i| ((i * 7 % 5) as f64 - 2.0) * 0.4 + 0.1)
             .collect();
-        let mut w = vec![Lanes::ZERO; d];
+        let mut w = vec![Lanes::ZERO; 3 * d];
         let mut kappa = Lanes::splat(0.5);
         kappa.0[3] = 2.5; // lanes are independent: another count in another lane
         // SAFETY: the portable vector needs no CPU feature.
@@ -668,9 +749,8 @@ mod tests {
                 let (off, c_kk) = (packed_offset(d, k), expected[packed_offset(d, k)]);
                 let got = block[d + k].0[lane];
                 assert!((got - c_kk * c_kk).abs() < 1e-12 * got, "lane {lane} D_{k}");
-                let below = below_diagonal_offset(d, k);
                 for i in 1..d - k {
-                    let got = block[2 * d + 1 + below + i - 1].0[lane];
+                    let got = block[2 * d + 1 + row_start(k + i) + k].0[lane];
                     let e = expected[off + i] / c_kk;
                     assert!(
                         (got - e).abs() < 1e-12,
@@ -689,9 +769,10 @@ mod tests {
         }
     }
 
-    /// A prior with correlated channels, and seven frames (passes of 4, 2 and 1) in which
-    /// lanes 1, 6 and 2 restart at frames 1, 3 and 5, lane 4 is idle and the rest hold runs.
-    fn seven_frames() -> (NiwPrior, Vec<f64>, Vec<FrameLanes>) {
+    /// A prior with correlated channels, and eleven frames (passes of 8, 2 and 1) in which
+    /// lanes 1, 6, 2, 5 and 7 restart at frames 1, 3, 5, 7 and 9, lane 4 is idle and the rest
+    /// hold runs.
+    fn eleven_frames() -> (NiwPrior, Vec<f64>, Vec<FrameLanes>) {
         let d = 9;
         let mut a = vec![0.0; d * d];
         for i in 0..d {
@@ -702,7 +783,7 @@ mod tests {
             }
         }
         let prior = NiwPrior::new(vec![0.1; d], 0.3, d as f64 + 2.0, a).unwrap();
-        let n = 7;
+        let n = 11;
         let xs: Vec<f64> = (0..n * d)
             .map(|i| ((i * 37 % 11) as f64 - 5.0) * 0.3)
             .collect();
@@ -715,6 +796,8 @@ mod tests {
                         1 => (f >= 1).then(|| f - 1),
                         6 => (f >= 3).then(|| f - 3),
                         2 => Some(if f >= 5 { f - 5 } else { 2 + f }),
+                        5 => Some(if f >= 7 { f - 7 } else { 5 + f }),
+                        7 => Some(if f >= 9 { f - 9 } else { 7 + f }),
                         _ => Some(lane + f),
                     };
                 }
@@ -722,6 +805,8 @@ mod tests {
                     1 => Some(1),
                     3 => Some(6),
                     5 => Some(2),
+                    7 => Some(5),
+                    9 => Some(7),
                     _ => None,
                 };
                 FrameLanes { counts, fresh }
@@ -742,7 +827,7 @@ mod tests {
     /// give bit for bit what one pass per frame gives: `run` and `update` agree exactly.
     #[test]
     fn frames_in_one_pass_equal_one_pass_per_frame() {
-        let (prior, xs, frames) = seven_frames();
+        let (prior, xs, frames) = eleven_frames();
         let d = prior.dim();
         let mut joint = NiwModel::new(prior);
         let mut single = joint.clone();
@@ -768,7 +853,7 @@ mod tests {
     /// The kernel picked at run time is the best one, so the others are only run here.
     #[test]
     fn every_instruction_set_agrees() {
-        let (prior, xs, frames) = seven_frames();
+        let (prior, xs, frames) = eleven_frames();
         let best = detect_simd();
         let mut runs = Vec::new();
         for simd in [Simd::Avx512, Simd::Avx2, Simd::Portable] {
