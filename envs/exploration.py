@@ -81,6 +81,14 @@ def execute(
 #: the peg in the hole: a slipped grasp the electrodes do not show.
 PROBE_FORCE_LIMIT = 6.0
 
+#: A probe's next skill that ended pressing along its motion (a demonstrated wrist force of more
+#: than this, N, in the direction it moves) goes on until the hand presses that hard...
+PROBE_PRESSING = 1.0
+#: ...for at most this far beyond its target (m): a recovery leaves the hand where it leaves it,
+#: and the skill's move from there alone may end short of the contact, where exploring would not
+#: press as mode discovery's explorations did (the peg in the hole, unpressed, read as novel).
+PROBE_OVERREACH = 0.005
+
 
 def explores_rotations(config) -> bool:
     """Whether the task's explorations also turn about the palm normal (unscrewing)."""
@@ -124,6 +132,26 @@ def explore(
     return first, episode.frames
 
 
+def _probe_move(travel: np.ndarray, force: np.ndarray, target: np.ndarray):
+    """A probe's next-skill target and when its move stops: at the force limit, and for a skill
+    that ended pressing along ``travel`` with the demonstrated wrist ``force``, once the hand
+    presses that hard, the target moved ``PROBE_OVERREACH`` further along ``travel``."""
+
+    def too_hard(f) -> bool:
+        return float(np.linalg.norm(f.ft[:3])) > PROBE_FORCE_LIMIT
+
+    distance = float(np.linalg.norm(travel))
+    if distance < 1e-3:
+        return target, too_hard
+    along = travel / distance
+    press = float(np.asarray(force, dtype=float) @ along)
+    if press <= PROBE_PRESSING:
+        return target, too_hard
+    target = target.copy()
+    target[:3] += PROBE_OVERREACH * along
+    return target, lambda f: too_hard(f) or float(f.ft[:3] @ along) >= press
+
+
 def confirm_by_probe(
     oracle,
     index: int,
@@ -137,7 +165,8 @@ def confirm_by_probe(
     When the judgement asks for it (a success mode was entered), probes the state and lets the
     oracle judge the probe (``Oracle.confirm``): when ``plan`` (the replay plan, a list of
     :class:`~manigraph.skills.PlannedSkill`) has a skill after the pending one, that next skill
-    runs open loop from here and the exploratory movements follow in its posture, as mode
+    runs open loop from here (one that ended pressing: until the hand presses as hard as its
+    demonstrations did) and the exploratory movements follow in its posture, as mode
     discovery explored after it; a state that only looked like success (the peg hovering
     above the board, or resting in the groove beside the hole) then ends in one of the next
     skill's failure modes. Otherwise the explorations run here, in ``posture`` (the skill's
@@ -154,8 +183,9 @@ def confirm_by_probe(
     if following:
         this, after = following[0]
         target = episode.controller.pose + (after.target - this.target)
+        target, stop = _probe_move(after.target[:3] - this.target[:3], after.force, target)
         motion = Motion(f"confirm_{after.skill}", target, after.duration, after.grip)
-        episode.run(motion, lambda f: float(np.linalg.norm(f.ft[:3])) > PROBE_FORCE_LIMIT)
+        episode.run(motion, stop)
         shown, posture = after.skill, None
     rotations = explores_rotations(episode.config)
     first, last = explore(episode, rotations=rotations, posture=posture)

@@ -14,7 +14,7 @@ overtravel, so a replay pushes as the demonstration did.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -104,6 +104,9 @@ class PlannedSkill:
     target: np.ndarray  # (6,) tcp pose
     grip: np.ndarray  # (3,) finger closing targets
     duration: float  # s
+    # (3,) the wrist force the demonstrations measured as the skill ended (N; zeros where the
+    # graph has none): a probe presses with it (see manigraph.envs.exploration.confirm_by_probe).
+    force: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     def to_mapping(self) -> dict:
         return {
@@ -111,6 +114,7 @@ class PlannedSkill:
             "target": self.target.tolist(),
             "grip": self.grip.tolist(),
             "duration": self.duration,
+            "force": self.force.tolist(),
         }
 
 
@@ -137,12 +141,14 @@ def replay_plan(graph: SkillGraph, max_len: int = 16) -> list[PlannedSkill]:
     plan = []
     for s in path:
         n = nodes[s]
+        force = n.get("target_force")
         plan.append(
             PlannedSkill(
                 s,
                 np.asarray(n["target_pose"], dtype=float),
                 np.asarray(n["target_grip"], dtype=float),
                 max(0.2, float(n["duration"]) / RATE_HZ),
+                np.zeros(3) if force is None else np.asarray(force[:3], dtype=float),
             )
         )
     return plan
