@@ -177,3 +177,32 @@ def test_resting_in_the_groove_away_from_the_hole_is_not_a_recovery():
         terminated, info, probes = scripted_groove_run(env, seed, along=-0.15, release=True)
         assert not terminated and not info["ground_truth_task_success"]
     env.close()
+
+
+class _Frame:
+    def __init__(self, fz: float, fx: float = 0.0):
+        self.ft = np.array([fx, 0.0, fz, 0.0, 0.0, 0.0])
+
+
+def test_a_probe_presses_as_hard_as_the_demonstrations_did():
+    """The insert ended pressing 2.8 N down: its probe goes up to 5 mm deeper and stops once
+    the wrist reads that force, wherever the recovery left the hand; a lift, whose wrist reads
+    the held weight against its motion, and a turn in place keep their targets and stop only at
+    the force limit."""
+    from manigraph.envs.exploration import PROBE_FORCE_LIMIT, PROBE_OVERREACH, _probe_move
+
+    target = np.array([0.0, 0.0, 0.053, 0.0, 0.0, 0.0])
+    down, pressed = np.array([0.0, 0.0, -0.015]), np.array([0.02, -0.19, -2.8])
+    extended, stop = _probe_move(down, pressed, target)
+    assert np.allclose(extended[:3], [0.0, 0.0, 0.053 - PROBE_OVERREACH])
+    assert np.array_equal(extended[3:], target[3:]) and target[2] == 0.053
+    assert not stop(_Frame(-0.2)) and not stop(_Frame(-2.7))
+    assert stop(_Frame(-2.85)) and stop(_Frame(0.0, fx=PROBE_FORCE_LIMIT + 0.1))
+
+    for travel, force in [
+        (np.array([0.0, 0.0, 0.05]), np.array([0.0, 0.0, -3.0])),
+        (np.zeros(3), pressed),
+    ]:
+        same, stop = _probe_move(travel, force, target)
+        assert np.array_equal(same, target)
+        assert not stop(_Frame(-5.9)) and stop(_Frame(-6.1))

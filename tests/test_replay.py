@@ -113,3 +113,13 @@ def test_a_grasp_succeeds_only_when_every_skill_did():
             assert result.first_failure == 1 and detected[:1] == [True], detected
         else:
             assert watch.goal_held and not detected[2], detected  # the lift's verdict
+
+
+def test_the_plan_carries_the_force_each_skill_ended_with(tiny_peg_run):
+    """The insert ends pressing the peg into the hole's bottom: its planned force (the
+    demonstrations' wrist force at its end) points down and holds a few newtons, what a probe
+    presses with; every skill's is its graph node's target force."""
+    plan, nodes = tiny_peg_run.plan(), tiny_peg_run.skill_graph().nodes
+    for ps in plan:
+        assert np.allclose(ps.force, nodes[ps.skill]["target_force"][:3])
+    assert plan[-1].force[2] < -1.0
