@@ -81,12 +81,14 @@ def execute(
 #: the peg in the hole: a slipped grasp the electrodes do not show.
 PROBE_FORCE_LIMIT = 6.0
 
-#: A probe's next skill that ended pressing along its motion (a demonstrated wrist force of more
-#: than this, N, in the direction it moves) goes on until the hand presses that hard...
+#: A probe's next skill that ended pressing along its motion (its demonstrations' wrist force
+#: along the move, N, more than this) and ends the probe's move feeling less than half that...
 PROBE_PRESSING = 1.0
-#: ...for at most this far beyond its target (m): a recovery leaves the hand where it leaves it,
-#: and the skill's move from there alone may end short of the contact, where exploring would not
-#: press as mode discovery's explorations did (the peg in the hole, unpressed, read as novel).
+#: ...goes on along its move, for at most this far (m), until the hand presses as hard: a
+#: recovery leaves the hand where it leaves it, and the skill's move from there may end short
+#: of the contact, where exploring would not press as mode discovery's explorations did (the
+#: peg in the hole, unpressed, read as novel). A lift, whose wrist carries the object's
+#: weight along the move, already feels its demonstrated force and goes no further.
 PROBE_OVERREACH = 0.005
 
 
@@ -132,24 +134,26 @@ def explore(
     return first, episode.frames
 
 
-def _probe_move(travel: np.ndarray, force: np.ndarray, target: np.ndarray):
-    """A probe's next-skill target and when its move stops: at the force limit, and for a skill
-    that ended pressing along ``travel`` with the demonstrated wrist ``force``, once the hand
-    presses that hard, the target moved ``PROBE_OVERREACH`` further along ``travel``."""
+def _too_hard(frame) -> bool:
+    return float(np.linalg.norm(frame.ft[:3])) > PROBE_FORCE_LIMIT
 
-    def too_hard(f) -> bool:
-        return float(np.linalg.norm(f.ft[:3])) > PROBE_FORCE_LIMIT
 
+def _press_as_demonstrated(episode: Episode, skill, travel: np.ndarray) -> None:
+    """After a probe's move of ``skill`` (a :class:`~manigraph.skills.PlannedSkill`) along
+    ``travel``: if the skill ended pressing along it and the hand now feels less than half
+    that, the move goes on until it presses as hard (see ``PROBE_OVERREACH``)."""
     distance = float(np.linalg.norm(travel))
     if distance < 1e-3:
-        return target, too_hard
+        return
     along = travel / distance
-    press = float(np.asarray(force, dtype=float) @ along)
-    if press <= PROBE_PRESSING:
-        return target, too_hard
-    target = target.copy()
+    press = float(np.asarray(skill.force, dtype=float) @ along)
+    feels = float(episode.oracle_frames(episode.frames - 1)[0, :3] @ along)
+    if press <= PROBE_PRESSING or feels >= 0.5 * press:
+        return
+    target = episode.controller.pose.copy()
     target[:3] += PROBE_OVERREACH * along
-    return target, lambda f: too_hard(f) or float(f.ft[:3] @ along) >= press
+    motion = Motion(f"confirm_{skill.skill}_press", target, 0.5, skill.grip)
+    episode.run(motion, lambda f: _too_hard(f) or float(f.ft[:3] @ along) >= press)
 
 
 def confirm_by_probe(
@@ -182,10 +186,12 @@ def confirm_by_probe(
     following = [(a, b) for a, b in zip(steps, steps[1:], strict=False) if a.skill == pending]
     if following:
         this, after = following[0]
-        target = episode.controller.pose + (after.target - this.target)
-        target, stop = _probe_move(after.target[:3] - this.target[:3], after.force, target)
-        motion = Motion(f"confirm_{after.skill}", target, after.duration, after.grip)
-        episode.run(motion, stop)
+        travel = after.target - this.target
+        motion = Motion(
+            f"confirm_{after.skill}", episode.controller.pose + travel, after.duration, after.grip
+        )
+        episode.run(motion, _too_hard)
+        _press_as_demonstrated(episode, after, travel[:3])
         shown, posture = after.skill, None
     rotations = explores_rotations(episode.config)
     first, last = explore(episode, rotations=rotations, posture=posture)

@@ -180,29 +180,50 @@ def test_resting_in_the_groove_away_from_the_hole_is_not_a_recovery():
 
 
 class _Frame:
-    def __init__(self, fz: float, fx: float = 0.0):
-        self.ft = np.array([fx, 0.0, fz, 0.0, 0.0, 0.0])
+    def __init__(self, fz: float):
+        self.ft = np.array([0.0, 0.0, fz, 0.0, 0.0, 0.0])
+
+
+class _Hand:
+    """Just what a probe's press reads and drives: the last frame's wrist force, the pose, and
+    motions, each run until its stop condition fires on the forces ``ahead``."""
+
+    def __init__(self, fz_now: float, ahead: list[float]):
+        self.frames, self.ahead, self.motions = 1, ahead, []
+        self.fz_now = fz_now
+        self.controller = type("C", (), {"pose": np.array([0.0, 0.0, 0.053, 0.0, 0.0, 0.0])})()
+
+    def oracle_frames(self, first):
+        row = np.zeros((1, 64))
+        row[0, 2] = self.fz_now
+        return row
+
+    def run(self, motion, stop):
+        self.motions.append(motion)
+        self.stopped_at = next((fz for fz in self.ahead if stop(_Frame(fz))), None)
+        return self.stopped_at is not None
 
 
 def test_a_probe_presses_as_hard_as_the_demonstrations_did():
-    """The insert ended pressing 2.8 N down: its probe goes up to 5 mm deeper and stops once
-    the wrist reads that force, wherever the recovery left the hand; a lift, whose wrist reads
-    the held weight against its motion, and a turn in place keep their targets and stop only at
-    the force limit."""
-    from manigraph.envs.exploration import PROBE_FORCE_LIMIT, PROBE_OVERREACH, _probe_move
+    """The insert ended pressing 2.8 N down: a probe whose move ended feeling 0.2 N goes on, at
+    most 5 mm, until the wrist reads 2.8 N; one that already presses goes no further, nor does
+    a lift (its wrist carries the weight it demonstrated), nor a turn in place."""
+    from manigraph.envs.exploration import PROBE_OVERREACH, _press_as_demonstrated
+    from manigraph.skills import PlannedSkill
 
-    target = np.array([0.0, 0.0, 0.053, 0.0, 0.0, 0.0])
-    down, pressed = np.array([0.0, 0.0, -0.015]), np.array([0.02, -0.19, -2.8])
-    extended, stop = _probe_move(down, pressed, target)
-    assert np.allclose(extended[:3], [0.0, 0.0, 0.053 - PROBE_OVERREACH])
-    assert np.array_equal(extended[3:], target[3:]) and target[2] == 0.053
-    assert not stop(_Frame(-0.2)) and not stop(_Frame(-2.7))
-    assert stop(_Frame(-2.85)) and stop(_Frame(0.0, fx=PROBE_FORCE_LIMIT + 0.1))
+    insert = PlannedSkill(2, np.zeros(6), np.zeros(3), 1.0, np.array([0.02, -0.19, -2.8]))
+    down = np.array([0.0, 0.0, -0.015])
+    hand = _Hand(-0.2, ahead=[-0.5, -1.5, -2.7, -2.85, -3.5])
+    _press_as_demonstrated(hand, insert, down)
+    (press,) = hand.motions
+    assert np.allclose(press.target[:3], [0.0, 0.0, 0.053 - PROBE_OVERREACH])
+    assert hand.stopped_at == -2.85  # the first force at least as hard as demonstrated
 
-    for travel, force in [
-        (np.array([0.0, 0.0, 0.05]), np.array([0.0, 0.0, -3.0])),
-        (np.zeros(3), pressed),
-    ]:
-        same, stop = _probe_move(travel, force, target)
-        assert np.array_equal(same, target)
-        assert not stop(_Frame(-5.9)) and stop(_Frame(-6.1))
+    pressing = _Hand(-2.5, ahead=[])
+    _press_as_demonstrated(pressing, insert, down)
+    lift = PlannedSkill(3, np.zeros(6), np.zeros(3), 1.0, np.array([0.0, 0.0, 1.47]))
+    carrying = _Hand(1.45, ahead=[])
+    _press_as_demonstrated(carrying, lift, np.array([0.0, 0.0, 0.15]))
+    turning = _Hand(-0.2, ahead=[])
+    _press_as_demonstrated(turning, insert, np.zeros(3))
+    assert pressing.motions == carrying.motions == turning.motions == []
