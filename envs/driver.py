@@ -6,8 +6,10 @@ when the oracle reports a failure), so that a policy acts the same way in both.
 
 Action (``ACTION_DIM`` = 6, each in [-1, 1], scaled by ``ACTION_SCALE`` per step): tcp
 displacement x, y, z (2 mm), yaw (0.02 rad), desired contact force along -z (0.5 N; the total
-is kept in [0, ``MAX_FORCE``] N) and finger closing (0.5 mm; kept within +-5 mm of the skill's
-grip). One step runs ``FRAMES_PER_STEP`` frames (50 ms).
+is kept in [0, ``MAX_FORCE``] N) and finger closing (the task's ``recovery_grip_step``, kept
+within its ``recovery_grip_range`` of the skill's grip: 0.5 mm within 5 mm, for the grasp 2 mm
+within 20 mm). One step runs
+``FRAMES_PER_STEP`` frames (50 ms).
 
 Observation (``obs_dim(n_skills, n_modes)`` values, each clipped to [-10, 10]):
 ``[0:4]`` commanded displacement from the start (x, y, z per cm, yaw per 0.1 rad), ``[4]`` the
@@ -29,7 +31,6 @@ ACTION_DIM = 6
 ACTION_SCALE = np.array([0.002, 0.002, 0.002, 0.02, 0.5, 0.0005])
 FRAMES_PER_STEP = 5
 MAX_FORCE = 10.0
-MAX_GRIP_CHANGE = 0.005
 OBS_CLIP = 10.0
 BASE_OBS = 18
 
@@ -48,6 +49,9 @@ class Driver:
 
     def __init__(self, episode: Episode) -> None:
         self.episode = episode
+        self.scale = ACTION_SCALE.copy()
+        self.scale[5] = episode.task.recovery_grip_step
+        self.grip_range = episode.task.recovery_grip_range
         self.begin()
 
     def begin(self) -> None:
@@ -64,10 +68,10 @@ class Driver:
 
     def act(self, action: np.ndarray) -> np.ndarray:
         """Applies one action; returns the step's raw oracle frames (FRAMES_PER_STEP, 64)."""
-        a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0) * ACTION_SCALE
+        a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0) * self.scale
         self.offset += a[:4]
         self.force = float(np.clip(self.force + a[4], 0.0, MAX_FORCE))
-        self.grip = float(np.clip(self.grip + a[5], -MAX_GRIP_CHANGE, MAX_GRIP_CHANGE))
+        self.grip = float(np.clip(self.grip + a[5], -self.grip_range, self.grip_range))
         ctl, sim = self.episode.controller, self.episode.sim
         pose = self.start.copy()
         pose[:3] += self.offset[:3]

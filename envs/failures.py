@@ -33,7 +33,7 @@ _CASES: dict[str, tuple[FailureCase, ...]] = {
             "slip",
             "slippery sides: the cylinder slips out of the pinch when lifted",
             # The learned squeeze holds the cylinder from 0.12 of the friction up; a pinch
-            # closed 5 mm harder (as far as a recovery may) holds it from 0.06.
+            # closed 5 mm harder holds it from 0.06.
             lambda r: Perturbation(friction_scale=_u(r, 0.06, 0.10)),
         ),
         FailureCase(

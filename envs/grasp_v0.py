@@ -21,7 +21,7 @@ class GraspEnv(OracleEnv):
     ## Action Space
     ``Box(-1, 1, (6,), float32)``: per step (50 ms, 5 frames) the tcp moves by up to 2 mm in
     x, y, z and 0.02 rad in yaw, the desired contact force along -z changes by up to 0.5 N (kept
-    in [0, 10] N) and the fingers close or open by up to 0.5 mm (within 5 mm of the skill's
+    in [0, 10] N) and the fingers close or open by up to 2 mm (within 20 mm of the skill's
     grip). An action outside the space raises :class:`~manigraph.envs.ActionError`.
 
     ## Observation Space

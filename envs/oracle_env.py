@@ -34,7 +34,7 @@ from manigraph.envs import failures
 from manigraph.envs.driver import ACTION_DIM, FRAMES_PER_STEP, OBS_CLIP, Driver, obs_dim
 from manigraph.envs.episodes import Episode, oracle_frame
 from manigraph.envs.exploration import confirm_by_probe
-from manigraph.envs.tasks import TaskConfig, TaskConfigError
+from manigraph.envs.tasks import TaskConfig, TaskConfigError, make_task
 
 KINDS = ("task", "recovery")
 #: Tries to draw a perturbation that makes the replay fail before giving up on a failure start.
@@ -106,8 +106,8 @@ class OracleEnv(gym.Env):
         cfg.setdefault("termination", "skill_success" if kind == "recovery" else "goal")
         cfg.setdefault("advance", kind == "task")
         # A recovery may land in a later skill's success state (the peg found the groove and
-        # dropped straight into the hole): that is a recovery too.
-        cfg.setdefault("skip_ahead", kind == "recovery")
+        # dropped straight into the hole): that is a recovery too, where the task allows it.
+        cfg.setdefault("skip_ahead", kind == "recovery" and make_task(task).recovery_skips_ahead)
         cfg.setdefault("verify", kind == "recovery")
         if kind == "recovery":
             # A recovery starts in a failure mode and passes through states no exploration saw

@@ -124,6 +124,13 @@ class Task:
 
     #: Ground-truth events in the order a nominal demonstration produces them.
     events: tuple[str, ...] = ()
+    #: How far (m) a recovery policy may open or close the fingers from the skill's grip, and
+    #: by how much per step at most.
+    recovery_grip_range: float = 0.005
+    recovery_grip_step: float = 0.0005
+    #: Whether a recovery may land in a later skill's success (the peg found the groove and
+    #: dropped straight into the hole).
+    recovery_skips_ahead: bool = True
 
     def __init__(self, config: TaskConfig) -> None:
         self.config = config
@@ -173,6 +180,16 @@ class GraspTask(Task):
 
     events = ("finger_contact", "grasp", "lift_off", "squeeze", "touch_down", "release")
     LIFT = 0.15
+    #: An off-centre pinch holds the cylinder by its edge: letting go and pinching again 2 cm
+    #: along takes the fingers about 15 mm open.
+    recovery_grip_range = 0.02
+    #: In a quarter of a second, as a hand lets go; at 0.5 mm a step, a policy exploring at
+    #: random hardly ever opened far enough.
+    recovery_grip_step = 0.002
+    #: Pinched again on the table, the cylinder reads like it does once placed (held on the
+    #: table): skipping ahead, a re-pinch was paid as the place's success, confirmed by the
+    #: release that follows it. A grasp's recovery has to show its own skill's success.
+    recovery_skips_ahead = False
     #: Extra finger closing force (N) of the squeeze at the top, over the pinch's 6, 3, 3 N.
     SQUEEZE = np.array([4.0, 2.0, 2.0])
     #: Pad normal force (N, all three fingers) above which the cylinder counts as squeezed

@@ -102,7 +102,8 @@ def task_judge(config) -> str:
 Policy = Callable[[np.ndarray], np.ndarray]
 
 
-#: The recovery oracle's settings: as in the recovery environments.
+#: The recovery oracle's settings: as in the recovery environments (``skip_ahead`` where the
+#: task allows it, ``Task.recovery_skips_ahead``).
 RECOVERY_ORACLE = {
     "termination": "skill_success",
     "advance": False,
@@ -122,7 +123,8 @@ def recover(
     """Lets ``policy`` act, as in a recovery environment, until the oracle sees the success of
     ``skill`` or of a later skill, confirmed by a probe (with ``plan``: the next planned skill,
     then explorations); returns whether it did and the skill reached."""
-    rec = Oracle(watch.oracle_graph, 1, RECOVERY_ORACLE)
+    config = {**RECOVERY_ORACLE, "skip_ahead": episode.task.recovery_skips_ahead}
+    rec = Oracle(watch.oracle_graph, 1, config)
     rec.reset(0, skill)
     driver = Driver(episode)
     n_modes, n_skills = rec.num_modes, watch.n_skills

@@ -227,3 +227,33 @@ def test_a_probe_presses_as_hard_as_the_demonstrations_did():
     turning = _Hand(-0.2, ahead=[])
     _press_as_demonstrated(turning, insert, np.zeros(3))
     assert pressing.motions == carrying.motions == turning.motions == []
+
+
+def scripted_regrasp(env, seed: int) -> tuple[bool, dict, dict]:
+    """Steered by ground truth (test harness only): from the off-centre pinch, open 16 mm, move
+    the hand along the pinch by the cylinder's offset, and close 16 mm (the pinch's grip again)."""
+    env.reset(seed=seed)
+    ep = env.episode
+    steps = int(round(ep.perturbation.object_offset[0] / 0.002))
+    assert env.driver.scale[5] == 0.002  # the grasp's grip step, m
+    plan = [[0, 0, 0, 0, 0, -1]] * 8 + [[1, 0, 0, 0, 0, 0]] * steps + [[0, 0, 0, 0, 0, 1]] * 8
+    terminated, info = False, {}
+    for a in plan + [[0] * 6] * 20:
+        _, _, terminated, _, info = env.step(np.array(a, np.float32))
+        if terminated:
+            break
+    return terminated, info, ep.contact_state()
+
+
+def test_an_off_centre_pinch_is_recovered_by_pinching_again_and_the_lift_confirms_it():
+    """The grasp's recovery may open the fingers 20 mm, enough to let go of a cylinder held by
+    its edge: pinched again around its centre, the oracle's probe (the lift, then explorations)
+    confirms it with the cylinder up in the hand. Without skipping ahead: pinched again on the
+    table reads like placed, which the release's probe would have confirmed."""
+    env = gym.make("manigraph/GraspRecovery-v0", failure_case="off_centre").unwrapped
+    assert env.oracle_config["skip_ahead"] is False
+    for seed in (0, 1):
+        terminated, info, state = scripted_regrasp(env, seed)
+        assert terminated and info["oracle_success"], f"seed {seed}: not confirmed"
+        assert info["skill"] == 2 and state["grasp"] and state["lift_off"], f"seed {seed}"
+    env.close()
