@@ -380,7 +380,7 @@ impl NiwModel {
         if self.scratch.len() < 3 * F * d {
             self.scratch.resize(3 * F * d, Lanes::ZERO);
         }
-        let w = &mut self.scratch[..3 * F * d];
+        let scratch = &mut self.scratch[..3 * F * d];
         let xs = &xs[..F * d];
         let p = &self.prior_slot;
         let any_fresh = fresh.iter().any(Option::is_some);
@@ -388,13 +388,15 @@ impl NiwModel {
             // SAFETY: `simd` comes from `detect_simd`, which checked these features.
             #[cfg(target_arch = "x86_64")]
             Simd::Avx512 => unsafe {
-                absorb_avx512::<F>(block, w, xs, &kappa, &fresh, any_fresh, p)
+                absorb_avx512::<F>(block, scratch, xs, &kappa, &fresh, any_fresh, p)
             },
             #[cfg(target_arch = "x86_64")]
-            Simd::Avx2 => unsafe { absorb_avx2::<F>(block, w, xs, &kappa, &fresh, any_fresh, p) },
+            Simd::Avx2 => unsafe {
+                absorb_avx2::<F>(block, scratch, xs, &kappa, &fresh, any_fresh, p)
+            },
             // SAFETY: the portable vector needs no CPU feature.
             _ => unsafe {
-                absorb_any::<simd::Portable, F>(block, w, xs, &kappa, &fresh, any_fresh, p)
+                absorb_any::<simd::Portable, F>(block, scratch, xs, &kappa, &fresh, any_fresh, p)
             },
         };
         for (f, frame) in frames[..F].iter().enumerate() {
@@ -408,14 +410,15 @@ impl NiwModel {
     }
 }
 
-/// What a pass returns per frame: `u = ln(b_d / b0)` and the log-determinant before the frame.
+/// What a pass returns per frame: `u = ln(alpha_0 / alpha_d)` and the log-determinant before the
+/// frame.
 type PassOut<const F: usize> = ([Lanes; F], [Lanes; F]);
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx2,fma")]
 unsafe fn absorb_avx512<const F: usize>(
     block: &mut [Lanes],
-    w: &mut [Lanes],
+    scratch: &mut [Lanes],
     xs: &[f64],
     kappa: &[Lanes; F],
     fresh: &[Option<usize>; F],
@@ -423,14 +426,14 @@ unsafe fn absorb_avx512<const F: usize>(
     prior: &[f64],
 ) -> PassOut<F> {
     // SAFETY: the caller checked AVX-512F and FMA.
-    unsafe { absorb_any::<simd::Avx512, F>(block, w, xs, kappa, fresh, any_fresh, prior) }
+    unsafe { absorb_any::<simd::Avx512, F>(block, scratch, xs, kappa, fresh, any_fresh, prior) }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn absorb_avx2<const F: usize>(
     block: &mut [Lanes],
-    w: &mut [Lanes],
+    scratch: &mut [Lanes],
     xs: &[f64],
     kappa: &[Lanes; F],
     fresh: &[Option<usize>; F],
@@ -438,7 +441,7 @@ unsafe fn absorb_avx2<const F: usize>(
     prior: &[f64],
 ) -> PassOut<F> {
     // SAFETY: the caller checked AVX2 and FMA.
-    unsafe { absorb_any::<simd::Avx2, F>(block, w, xs, kappa, fresh, any_fresh, prior) }
+    unsafe { absorb_any::<simd::Avx2, F>(block, scratch, xs, kappa, fresh, any_fresh, prior) }
 }
 
 /// Picks the kernel with or without fresh-lane resets, so blocks without one pay nothing.
@@ -448,7 +451,7 @@ unsafe fn absorb_avx2<const F: usize>(
 #[inline(always)]
 unsafe fn absorb_any<V: Vector, const F: usize>(
     block: &mut [Lanes],
-    w: &mut [Lanes],
+    scratch: &mut [Lanes],
     xs: &[f64],
     kappa: &[Lanes; F],
     fresh: &[Option<usize>; F],
@@ -457,9 +460,9 @@ unsafe fn absorb_any<V: Vector, const F: usize>(
 ) -> PassOut<F> {
     unsafe {
         if any_fresh {
-            absorb::<V, F, true>(block, w, xs, kappa, fresh, prior)
+            absorb::<V, F, true>(block, scratch, xs, kappa, fresh, prior)
         } else {
-            absorb::<V, F, false>(block, w, xs, kappa, fresh, prior)
+            absorb::<V, F, false>(block, scratch, xs, kappa, fresh, prior)
         }
     }
 }
@@ -536,11 +539,11 @@ unsafe fn absorb<V: Vector, const F: usize, const FRESH: bool>(
         let mut alpha = alpha0;
         let mut i0 = 0;
         while i0 + TILE_ROWS <= d {
-            tile.rows::<V, F, TILE_ROWS, FRESH>(i0, unit, diag, w, neg_p, beta, &mut alpha);
+            tile.rows::<V, TILE_ROWS, FRESH>(i0, unit, diag, w, neg_p, beta, &mut alpha);
             i0 += TILE_ROWS;
         }
         for i in i0..d {
-            tile.rows::<V, F, 1, FRESH>(i, unit, diag, w, neg_p, beta, &mut alpha);
+            tile.rows::<V, 1, FRESH>(i, unit, diag, w, neg_p, beta, &mut alpha);
         }
         let mut u = [Lanes::ZERO; F];
         let mut before = [Lanes::ZERO; F];
@@ -590,7 +593,7 @@ impl<const F: usize> Tile<'_, F> {
     /// The CPU must support `V`'s instructions.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    unsafe fn rows<V: Vector, const G: usize, const R: usize, const FRESH: bool>(
+    unsafe fn rows<V: Vector, const R: usize, const FRESH: bool>(
         &self,
         i0: usize,
         unit: &mut [Lanes],
@@ -598,16 +601,16 @@ impl<const F: usize> Tile<'_, F> {
         w: &mut [Lanes],
         neg_p: &mut [Lanes],
         beta: &mut [Lanes],
-        alpha: &mut [V; G],
+        alpha: &mut [V; F],
     ) {
         let d = self.d;
         unsafe {
-            let mut r: [[V; R]; G] =
+            let mut r: [[V; R]; F] =
                 std::array::from_fn(|f| std::array::from_fn(|j| V::load(&w[f * d + i0 + j])));
             let starts: [usize; R] = std::array::from_fn(|j| row_start(i0 + j));
             for k in 0..i0 {
                 let mut l: [V; R] = std::array::from_fn(|j| V::load(&unit[starts[j] + k]));
-                for f in 0..G {
+                for f in 0..F {
                     if FRESH {
                         for j in 0..R {
                             l[j] = self.reset(l[j], f, self.p_unit[starts[j] + k]);
@@ -635,7 +638,7 @@ impl<const F: usize> Tile<'_, F> {
                 let i = i0 + j;
                 for k in i0..i {
                     let mut l = V::load(&unit[start + k]);
-                    for f in 0..G {
+                    for f in 0..F {
                         if FRESH {
                             l = self.reset(l, f, self.p_unit[start + k]);
                         }
@@ -647,7 +650,7 @@ impl<const F: usize> Tile<'_, F> {
                     l.store(&mut unit[start + k]);
                 }
                 let mut d_i = V::load(&diag[i]);
-                for f in 0..G {
+                for f in 0..F {
                     if FRESH {
                         d_i = self.reset(d_i, f, self.p_diag[i]);
                     }
