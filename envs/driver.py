@@ -8,8 +8,7 @@ Action (``ACTION_DIM`` = 6, each in [-1, 1], scaled by ``ACTION_SCALE`` per step
 displacement x, y, z (2 mm), yaw (0.02 rad), desired contact force along -z (0.5 N; the total
 is kept in [0, ``MAX_FORCE``] N) and finger closing (the task's ``recovery_grip_step``, kept
 within its ``recovery_grip_range`` of the skill's grip: 0.5 mm within 5 mm, for the grasp 2 mm
-within 20 mm). One step runs
-``FRAMES_PER_STEP`` frames (50 ms).
+within 20 mm). One step runs ``FRAMES_PER_STEP`` frames (50 ms).
 
 Observation (``obs_dim(n_skills, n_modes)`` values, each clipped to [-10, 10]):
 ``[0:4]`` commanded displacement from the start (x, y, z per cm, yaw per 0.1 rad), ``[4]`` the

@@ -102,12 +102,11 @@ def task_judge(config) -> str:
 Policy = Callable[[np.ndarray], np.ndarray]
 
 
-#: The recovery oracle's settings: as in the recovery environments (``skip_ahead`` where the
-#: task allows it, ``Task.recovery_skips_ahead``).
+#: The recovery oracle's settings: as in the recovery environments (``skip_ahead``, which the
+#: task decides, ``Task.recovery_skips_ahead``, is added by :func:`recover`).
 RECOVERY_ORACLE = {
     "termination": "skill_success",
     "advance": False,
-    "skip_ahead": True,
     "verify": True,
 }
 
