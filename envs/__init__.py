@@ -2,9 +2,9 @@
 
 Importing this package registers the environments (ids under ``manigraph/``)::
 
-    manigraph/Grasp-v0          manigraph/GraspRecovery-v0
-    manigraph/Unscrew-v0        manigraph/UnscrewRecovery-v0
-    manigraph/PegInHole-v0      manigraph/PegInHoleRecovery-v0
+    manigraph/Grasp-v0          manigraph/GraspRecovery-v0       manigraph/GraspRetry-v0
+    manigraph/Unscrew-v0        manigraph/UnscrewRecovery-v0     manigraph/UnscrewRetry-v0
+    manigraph/PegInHole-v0      manigraph/PegInHoleRecovery-v0   manigraph/PegInHoleRetry-v0
 
 (the peg-in-hole family takes ``groove="straight" | "square" | "curved"``).
 

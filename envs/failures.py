@@ -30,17 +30,17 @@ def _u(rng: np.random.Generator, lo: float, hi: float) -> float:
 _CASES: dict[str, tuple[FailureCase, ...]] = {
     "grasp": (
         FailureCase(
+            "off_centre",
+            "cylinder 19-24 mm off along the pinch: one finger misses, the others hold it by its"
+            " edge and it tips over when lifted",
+            lambda r: Perturbation(object_offset=(_u(r, 0.019, 0.024), 0.0)),
+        ),
+        FailureCase(
             "slip",
             "slippery sides: the cylinder slips out of the pinch when lifted",
             # The learned squeeze holds the cylinder from 0.12 of the friction up; a pinch
             # closed 5 mm harder holds it from 0.06.
             lambda r: Perturbation(friction_scale=_u(r, 0.06, 0.10)),
-        ),
-        FailureCase(
-            "off_centre",
-            "cylinder 19-24 mm off along the pinch: one finger misses, the others hold it by its"
-            " edge and it tips over when lifted",
-            lambda r: Perturbation(object_offset=(_u(r, 0.019, 0.024), 0.0)),
         ),
     ),
     "unscrew": (

@@ -1,7 +1,7 @@
 """The machinery shared by manigraph's Gymnasium environments: a MuJoCo task, the agent's
 :class:`~manigraph.envs.driver.Driver`, and the learned graph's oracle as reward and termination.
 
-Two kinds per task:
+Three kinds per task:
 
 ``"recovery"``
     Reset replays the skill graph, with the oracle as goal detector (for unscrewing, the
@@ -12,6 +12,10 @@ Two kinds per task:
     next skill and the exploratory movements of mode discovery, which the oracle classifies; a
     state that only looks like success, such as the peg hovering above the board or resting in
     the groove beside the hole, ends in a failure mode of that next skill and is rejected).
+``"retry"``
+    Starts as ``"recovery"`` does; one step is a corrective retry of the failed skill, the
+    hand let go, moved over the skill's start displaced by the action, and the skill run again
+    (:mod:`manigraph.envs.retry`), judged and confirmed as above; four at most.
 ``"task"``
     The whole task from the start, under a nominal or a perturbed world (half each); the oracle
     follows the graph and terminates at the goal skill's success mode.
@@ -36,7 +40,10 @@ from manigraph.envs.episodes import Episode, oracle_frame
 from manigraph.envs.exploration import confirm_by_probe
 from manigraph.envs.tasks import TaskConfig, TaskConfigError, make_task
 
-KINDS = ("task", "recovery")
+KINDS = ("task", "recovery", "retry")
+#: The kinds that start at a failure and end at the failed skill's success: 2 mm steps, or
+#: corrective retries of the skill (``envs.retry``).
+RECOVERY_KINDS = ("recovery", "retry")
 #: Tries to draw a perturbation that makes the replay fail before giving up on a failure start.
 FAILURE_TRIES = 5
 #: Retries (+1 N each) of the replay that leads to a failure start.
@@ -103,13 +110,14 @@ class OracleEnv(gym.Env):
         self.n_skills = self.graph.skill_graph.num_skills
         self.n_modes = self.graph.num_modes
         cfg = dict(oracle or {})
-        cfg.setdefault("termination", "skill_success" if kind == "recovery" else "goal")
+        recovery = kind in RECOVERY_KINDS
+        cfg.setdefault("termination", "skill_success" if recovery else "goal")
         cfg.setdefault("advance", kind == "task")
         # A recovery may land in a later skill's success state (the peg found the groove and
         # dropped straight into the hole): that is a recovery too, where the task allows it.
-        cfg.setdefault("skip_ahead", kind == "recovery" and make_task(task).recovery_skips_ahead)
-        cfg.setdefault("verify", kind == "recovery")
-        if kind == "recovery":
+        cfg.setdefault("skip_ahead", recovery and make_task(task).recovery_skips_ahead)
+        cfg.setdefault("verify", recovery)
+        if recovery:
             # A recovery starts in a failure mode and passes through states no exploration saw
             # (the groove's edge, the hole's rim): paying for entering them taught PPO to stay
             # put (oracle successes fell from 4-5% of episodes to 0% within 15k steps).
@@ -130,12 +138,13 @@ class OracleEnv(gym.Env):
     def start_episode(self, seed: int | None) -> int:
         """Builds the episode (replaying to a failure for the recovery kind); returns the skill
         the oracle starts at."""
-        from manigraph.policies.replay import GraphReplay, task_judge
+        from manigraph.policies.replay import GraphReplay, recovery_driver, task_judge
 
         if self.episode is not None:
             self.episode.close()
         rng = self.np_random
         self.failure_start = False
+        failed = None
         if self.kind == "task":
             perturbed = bool(rng.random() < 0.5)
             p = self.case.draw(rng) if perturbed else failures.nominal(self.config, rng)
@@ -156,12 +165,17 @@ class OracleEnv(gym.Env):
                 self.episode = ep
                 if result.failure_detected:
                     self.failure_start = True
-                    self.start_skill = result.runs[-1].skill
+                    failed = result.runs[-1]
+                    self.start_skill = failed.skill
                     break
                 ep.close()
             else:
                 self.start_skill = self.plan[-1].skill  # no failure: a start at the last skill
-        self.driver = Driver(self.episode)
+                failed = result.runs[-1]
+        if self.kind == "retry":
+            self.driver = recovery_driver(self.episode, failed, self.plan, kind="retry")
+        else:
+            self.driver = Driver(self.episode)
         self._belief = np.full(self.n_modes, 1.0 / self.n_modes)
         return self.start_skill
 
@@ -198,6 +212,7 @@ class OracleEnv(gym.Env):
             posture = self.driver.skill_posture()
             confirm_by_probe(oracle, i, self.episode, j, posture, self.plan)
             frames = self.episode.oracle_frames(self.episode.frames - FRAMES_PER_STEP)
+        frames = frames[-FRAMES_PER_STEP:]  # the state the step ended in (a retry's is long)
         self._belief = j["belief"][i]
         obs = self.driver.observation(frames, self._belief, self._onehot(int(j["skill"][i])))
         info = {f"reward_{n}": float(v) for n, v in zip(REWARD_TERMS, j["terms"][i], strict=True)}

@@ -131,6 +131,10 @@ class Task:
     #: Whether a recovery may land in a later skill's success (the peg found the groove and
     #: dropped straight into the hole).
     recovery_skips_ahead: bool = True
+    #: How a learned recovery acts: ``"recovery"``, 2 mm steps of the hand's force-position
+    #: controller (``envs.driver``), or ``"retry"``, corrective retries of the failed skill
+    #: from a displaced start (``envs.retry``).
+    recovery_kind: str = "recovery"
 
     def __init__(self, config: TaskConfig) -> None:
         self.config = config
@@ -190,6 +194,9 @@ class GraspTask(Task):
     #: table): skipping ahead, a re-pinch was paid as the place's success, confirmed by the
     #: release that follows it. A grasp's recovery has to show its own skill's success.
     recovery_skips_ahead = False
+    #: Letting go, moving ~2 cm along the pinch and pinching again: a sequence 2 mm steps
+    #: explored at random hardly ever meet (PPO found none in 20,480 steps), one retry.
+    recovery_kind = "retry"
     #: Extra finger closing force (N) of the squeeze at the top, over the pinch's 6, 3, 3 N.
     SQUEEZE = np.array([4.0, 2.0, 2.0])
     #: Pad normal force (N, all three fingers) above which the cylinder counts as squeezed

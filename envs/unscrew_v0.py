@@ -20,13 +20,18 @@ class UnscrewEnv(OracleEnv):
     ``Box(-1, 1, (6,), float32)``: per step (50 ms, 5 frames) the tcp moves by up to 2 mm in
     x, y, z and 0.02 rad in yaw, the desired contact force along -z changes by up to 0.5 N (kept
     in [0, 10] N) and the fingers close or open by up to 0.5 mm (within 5 mm of the skill's
-    grip). An action outside the space raises :class:`~manigraph.envs.ActionError`.
+    grip). ``kind="retry"`` (``manigraph/<Task>Retry-v0``): one step is a corrective retry of
+    the failed skill (``manigraph.envs.retry``): the hand lets go (the fingers the skill
+    closes), moves over the skill's start displaced by up to 30 mm in x and y, 10 mm in z and
+    0.3 rad in yaw, and runs the skill again with up to 2 N more force and 5 mm more or less
+    grip. An action outside the space raises :class:`~manigraph.envs.ActionError`.
 
     ## Observation Space
     ``Box(-10, 10, (18 + n_modes + n_skills,), float32)``: commanded displacement (x, y, z per
     cm, yaw per 0.1 rad), desired force (per 5 N), grip change (per 2 mm), wrist force (per
     10 N) and torque (per N m), per finger the mean and peak electrode change (per 100
-    counts), then the oracle's belief over the graph's modes and its current skill, one-hot.
+    counts), then the oracle's belief over the graph's modes and its current skill, one-hot
+    (for a retry: its displacement, force and grip change, and the signals at its end).
     ``n_modes`` and ``n_skills`` come from the graph file.
 
     ## Rewards
@@ -38,27 +43,26 @@ class UnscrewEnv(OracleEnv):
     term is in ``info["reward_<term>"]``.
 
     ## Starting State
-    ``kind="recovery"``: the skill graph is replayed with the oracle as goal detector (two
-    retries with +1 N) under a
-    perturbation of the failure case (``failure_case``) until a skill's goal is not detected;
-    the episode starts there (``info["failure_start"]`` says whether a failure was reached
-    within 5 draws). ``kind="task"``: the hand at its start pose, the world nominal or perturbed
-    (half each).
+    ``kind="recovery"`` and ``"retry"``: the skill graph is replayed with the oracle as goal
+    detector (two retries with +1 N) under a perturbation of the failure case (``failure_case``)
+    until a skill's goal is not detected; the episode starts there (``info["failure_start"]``
+    says whether a failure was reached within 5 draws). ``kind="task"``: the hand at its start
+    pose, the world nominal or perturbed (half each).
 
     ## Episode End
     Terminated when the oracle sees the start skill's success mode (recovery; confirmed by
     a probe the step then runs, see ``OracleEnv``) or the goal skill's (task).
-    Truncated at ``max_episode_steps`` (80 for recovery, 400 for the task).
+    Truncated at ``max_episode_steps`` (80 for recovery, 4 retries, 400 for the task).
     ``info["ground_truth_task_success"]`` is the simulator's verdict, for evaluation only.
 
     ## Arguments
-    ``kind`` ("recovery" or "task"), ``graph`` (a manipulation graph file of this task; default
-    the bundled one), ``failure_case``, ``oracle`` (a dict of oracle settings: window, confirm,
-    hazard, force_limit, termination, advance, skip_ahead, verify, weights), ``render_mode``
-    ("rgb_array").
+    ``kind`` ("recovery", "retry" or "task"), ``graph`` (a manipulation graph file of this task;
+    default the bundled one), ``failure_case``, ``oracle`` (a dict of oracle settings: window,
+    confirm, hazard, force_limit, termination, advance, skip_ahead, verify, weights),
+    ``render_mode`` ("rgb_array").
 
     ## Version History
-    - v0: initial release.
+    - v0: initial release; the retry kind added (same version: the other kinds unchanged).
     """
 
     def __init__(

@@ -174,49 +174,49 @@ def oracle_agreement(pairs: list[tuple[bool, bool]]) -> dict:
 TEMPLATE_SMOOTHING = 0.1
 
 
-def mode_detection(
-    graph: ManipulationGraph,
-    train_states: list[str],
-    train_labels,
-    held_out,
-    train=None,
-):
+def mode_detection(graph: ManipulationGraph, train, train_labels, held_out):
     """Per-mode detection rates on held-out explorations (METHODS §5).
 
-    Each mode is named by the ground-truth state most of its training explorations probed
+    A held-out exploration is expected in the mode that most training explorations of its
+    kind fell into: the same skill before it and the same ground-truth state
     (``learn.exploration_state``: the contact at rest and the first change the exploratory
-    movements brought about); a held-out exploration of that state counts as detected when the
-    detector's verdict on it (the mean of its windows) is that mode.
+    movements brought about); it counts as detected when the detector's verdict on it (the
+    mean of its windows) is that mode. (Naming modes by state alone counted an exploration
+    for every mode of its state that lists its skill: the grasp's two empty-hand modes, the
+    hand at the table and the hand up high, both list the reach, so that each missed the
+    explorations the other detected.) Each mode is named by the state most of its training
+    explorations probed.
 
-    With the training explorations ``train`` (recorded with region activations), the
-    contact-state templates of 002 are measured beside the spectral detector
-    (``template_detection_rate``): templates learned by counting the 15-region level patterns
-    of each discovered mode's training explorations (the modes' own labels, no ground truth),
-    each held-out exploration given the template of maximum posterior.
+    Beside the spectral detector, the contact-state templates of 002
+    (``template_detection_rate``): templates learned by counting the 15-region level
+    patterns of each discovered mode's training explorations (the modes' own labels, no
+    ground truth), each held-out exploration given the template of maximum posterior.
     """
     feats, skills, _, _ = held_out.per_exploration()
     states = held_out.exploration_states()
+    train_states, train_skills = train.exploration_states(), train.per_exploration()[1]
+    labels = [int(x) for x in train_labels]
+    votes: dict[tuple[int, str], Counter] = {}
+    for k, st, lab in zip(train_skills, train_states, labels, strict=True):
+        votes.setdefault((int(k), st), Counter())[lab] += 1
+    expected = [
+        votes[(int(k), st)].most_common(1)[0][0] if (int(k), st) in votes else None
+        for k, st in zip(skills, states, strict=True)
+    ]
     templates = None
-    if train is not None and train.regions is not None and held_out.regions is not None:
-        templates = _mode_templates(train, train_labels)
+    if train.regions is not None and held_out.regions is not None:
+        templates = _mode_templates(train, labels)
         held_patterns = slot_patterns(held_out.exploration_regions(), slot_len=1)
-    names = {}
-    for m in range(graph.num_modes):
-        members = [s for s, lab in zip(train_states, train_labels, strict=True) if lab == m]
-        names[m] = Counter(members).most_common(1)[0][0] if members else "?"
     out = []
     for mode in graph.modes:
         m = mode["id"]
-        idx = [
-            i
-            for i in range(len(states))
-            if states[i] == names[m] and int(skills[i]) in mode["skills"]
-        ]
+        members = [st for st, lab in zip(train_states, labels, strict=True) if lab == m]
+        idx = [i for i, e in enumerate(expected) if e == m]
         hits = sum(int(graph.classify(feats[i]).mode == m) for i in idx)
         row = {
             "id": m,
             "kind": mode["kind"],
-            "state": names[m],
+            "state": Counter(members).most_common(1)[0][0] if members else "?",
             "skills": mode["skills"],
             "detection_rate": hits / len(idx) if idx else None,
             "explorations": len(idx),

@@ -22,6 +22,8 @@ from manigraph.envs.driver import FRAMES_PER_STEP, Driver
 from manigraph.envs.episodes import Episode, oracle_frame
 from manigraph.envs.exploration import confirm_by_probe, explore, explores_rotations
 from manigraph.envs.haptics import frame_arrays
+from manigraph.envs.registration import RETRY_ATTEMPTS
+from manigraph.envs.retry import RetryDriver
 from manigraph.goals import GoalDetector, GoalStream
 from manigraph.skills import PlannedSkill
 
@@ -111,21 +113,45 @@ RECOVERY_ORACLE = {
 }
 
 
+def recovery_driver(
+    episode: Episode,
+    run: SkillRun,
+    plan: list[PlannedSkill] | None,
+    kind: str | None = None,
+) -> Driver:
+    """The driver a recovery of ``run`` (the skill whose goal was not detected) acts through:
+    2 mm steps (``kind="recovery"``) or corrective retries of that skill (``"retry"``, see
+    :mod:`manigraph.envs.retry`); by default as the task's ``recovery_kind`` says."""
+    if (kind or episode.task.recovery_kind) != "retry":
+        return Driver(episode)
+    skill = next((p for p in plan or [] if p.skill == run.skill), None)
+    if skill is None or run.start_pose is None or run.target is None:
+        raise ValueError(
+            f"a corrective retry of skill {run.skill} needs the plan's skill and where it "
+            "started and aimed (a SkillRun from GraphReplay)"
+        )
+    return RetryDriver(episode, skill, run.start_pose, run.start_grip, run.target)
+
+
 def recover(
     episode: Episode,
     watch: Watch,
-    skill: int,
+    run: SkillRun,
     policy: Policy,
     max_steps: int,
     plan: list[PlannedSkill] | None = None,
 ) -> tuple[bool, int]:
     """Lets ``policy`` act, as in a recovery environment, until the oracle sees the success of
-    ``skill`` or of a later skill, confirmed by a probe (with ``plan``: the next planned skill,
-    then explorations); returns whether it did and the skill reached."""
+    ``run``'s skill or of a later skill, confirmed by a probe (with ``plan``: the next planned
+    skill, then explorations); returns whether it did and the skill reached. Where the task
+    recovers by corrective retries, at most ``RETRY_ATTEMPTS`` of them (one per action)."""
+    skill = run.skill
     config = {**RECOVERY_ORACLE, "skip_ahead": episode.task.recovery_skips_ahead}
     rec = Oracle(watch.oracle_graph, 1, config)
     rec.reset(0, skill)
-    driver = Driver(episode)
+    driver = recovery_driver(episode, run, plan)
+    if isinstance(driver, RetryDriver):
+        max_steps = min(max_steps, RETRY_ATTEMPTS)
     n_modes, n_skills = rec.num_modes, watch.n_skills
     onehot = np.eye(n_skills)[skill]
     if episode.frames == 0:
@@ -142,7 +168,7 @@ def recover(
             confirm_by_probe(rec, 0, episode, j, driver.skill_posture(), plan)
             frames = episode.oracle_frames(start)
             watch.feed(frames)
-            frames = frames[-FRAMES_PER_STEP:]
+        frames = frames[-FRAMES_PER_STEP:]
         if j["terminated"][0]:
             return True, int(j["skill"][0])
         obs = driver.observation(frames, j["belief"][0], np.eye(n_skills)[int(j["skill"][0])])
@@ -157,6 +183,11 @@ class SkillRun:
     goal_detected: bool  # the oracle saw its success (acted on only with goal detection)
     attempts: int
     recovered: bool = False
+    # Where the skill started (controller pose and finger targets) and the pose it aimed at: a
+    # corrective retry runs it again from there, displaced.
+    start_pose: np.ndarray | None = None
+    start_grip: np.ndarray | None = None
+    target: np.ndarray | None = None
 
 
 @dataclass
@@ -236,6 +267,7 @@ class GraphReplay:
             if watch is not None:
                 watch.set_skill(ps.skill)
             start_frame, attempts, reached = episode.frames, 0, False
+            start_pose, start_grip = ctl.pose.copy(), ctl.fingers.copy()
             force = np.zeros(3)
             while True:
                 attempts += 1
@@ -243,7 +275,16 @@ class GraphReplay:
                 if reached or not self.goal_detection or attempts > self.max_retries:
                     break
                 force = force + np.array([0.0, 0.0, -RETRY_FORCE])
-            run = SkillRun(ps.skill, start_frame, episode.frames, reached, attempts)
+            run = SkillRun(
+                ps.skill,
+                start_frame,
+                episode.frames,
+                reached,
+                attempts,
+                start_pose=start_pose,
+                start_grip=start_grip,
+                target=target,
+            )
             if self.goal_detection and not reached:
                 if result.first_failure is None:
                     result.first_failure = i
@@ -252,7 +293,7 @@ class GraphReplay:
                     break
                 if self.recovery is not None:
                     run.recovered, reached = recover(
-                        episode, watch, ps.skill, self.recovery, self.recovery_steps, self.plan
+                        episode, watch, run, self.recovery, self.recovery_steps, self.plan
                     )
                     run.end_frame = episode.frames
                     if run.recovered:

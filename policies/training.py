@@ -107,25 +107,29 @@ def make_env(task: TaskConfig, graph: str | Path, kind: str = "recovery"):
 
 
 def make_vec_env(task: TaskConfig, graph: str | Path, n_envs: int, seed: int, kind="recovery"):
-    from stable_baselines3.common.vec_env import VecMonitor
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
-    from manigraph.envs.registration import RECOVERY_STEPS, TASK_STEPS
+    from manigraph.envs.registration import max_episode_steps
     from manigraph.envs.vector import OracleVecEnv
 
-    def make():
-        return make_env(task, graph, kind).unwrapped
-
-    steps = RECOVERY_STEPS if kind == "recovery" else TASK_STEPS
-    venv = OracleVecEnv([make] * n_envs, max_episode_steps=steps)
+    if kind == "retry":
+        # A retry's frames are as long as its skill: environments retrying different skills
+        # cannot share one batched oracle call; each judges its own (the simulation dominates).
+        venv = DummyVecEnv([lambda: make_env(task, graph, kind)] * n_envs)
+    else:
+        venv = OracleVecEnv(
+            [lambda: make_env(task, graph, kind).unwrapped] * n_envs,
+            max_episode_steps=max_episode_steps(kind),
+        )
     venv.seed(seed)
     return VecMonitor(venv)
 
 
-#: Every this many steps the policy, deterministic, runs ``SELECTION_EPISODES`` recovery
-#: episodes (fixed seeds) judged by the oracle alone; the best policy so far is kept. PPO's
-#: policy is not monotone in training: on the peg, 20,000 steps recovered 10 of 10 failure
-#: starts and 30,000 steps of the same run 2 of 10.
-SELECTION_EVERY = 4096
+#: Every this many steps (per recovery kind) the policy, deterministic, runs
+#: ``SELECTION_EPISODES`` recovery episodes (fixed seeds) judged by the oracle alone; the best
+#: policy so far is kept. PPO's policy is not monotone in training: on the peg, 20,000 steps
+#: recovered 10 of 10 failure starts and 30,000 steps of the same run 2 of 10.
+SELECTION_EVERY = {"recovery": 4096, "retry": 256}
 SELECTION_EPISODES = 5
 SELECTION_SEED = 10_000
 
@@ -151,19 +155,19 @@ class _KeepBest:
     ``SELECTION_EVERY`` steps and saves the best so far to ``best.zip`` (SB3's ``BaseCallback``;
     ties go to the later policy)."""
 
-    def __new__(cls, env, out: Path):
+    def __new__(cls, env, out: Path, every: int):
         from stable_baselines3.common.callbacks import BaseCallback
 
         class KeepBest(BaseCallback):
             def _on_training_start(self) -> None:
                 state = out / "best.json"
                 self.best = json.loads(state.read_text())["score"] if state.exists() else -1
-                self.next = self.num_timesteps + SELECTION_EVERY
+                self.next = self.num_timesteps + every
                 self.scored = -1
 
             def _on_step(self) -> bool:
                 if self.num_timesteps >= self.next:
-                    self.next += SELECTION_EVERY
+                    self.next += every
                     self.score()
                 return True
 
@@ -197,13 +201,14 @@ class _Progress:
         class Progress(BaseCallback):
             def _on_training_start(self) -> None:
                 self.t0, self.last, self.successes, self.rows = time.perf_counter(), 0, [], []
+                self.every = min(1000, max(total // 20, 1))
 
             def _on_step(self) -> bool:
                 for info in self.locals.get("infos", []):
                     if "episode" in info:
                         self.successes.append(bool(info.get("is_success", False)))
                 n = self.num_timesteps
-                if n - self.last >= 1000:
+                if n - self.last >= self.every:
                     self.last = n
                     rate = float(np.mean(self.successes[-50:])) if self.successes else 0.0
                     row = {
@@ -245,23 +250,26 @@ def train(
     config: str | Path | None = None,
     show: bool = True,
 ):
-    """Trains (or resumes) a recovery policy; returns the model."""
+    """Trains (or resumes) a recovery policy of the task's recovery kind (2 mm steps, or
+    corrective retries: ``Task.recovery_kind``); returns the model."""
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 
     from manigraph.envs.registration import env_id
+    from manigraph.envs.tasks import make_task
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    eid = env_id(task.task, "recovery")
+    kind = make_task(task).recovery_kind
+    eid = env_id(task.task, kind)
     cfg = load_algo_config(algo, eid, config)
     n_envs = cfg.pop("n_envs")
     net_arch = cfg.pop("net_arch")
     policy_kwargs: dict[str, Any] = {"net_arch": net_arch}
     if "log_std_init" in cfg:
         policy_kwargs["log_std_init"] = cfg.pop("log_std_init")
-    env = make_vec_env(task, graph, n_envs, seed)
-    judge = make_env(task, graph)
+    env = make_vec_env(task, graph, n_envs, seed, kind)
+    judge = make_env(task, graph, kind)
     cls = {"ppo": PPO, "sac": SAC}[algo]
     try:
         import tensorboard  # noqa: F401
@@ -298,7 +306,7 @@ def train(
             max(1000 // n_envs, 1), str(out / "checkpoints"), name_prefix=algo
         )
         progress = _Progress(total_timesteps, out / "progress.json", show)
-        keep = _KeepBest(judge, out)
+        keep = _KeepBest(judge, out, SELECTION_EVERY[kind])
         model.learn(
             remaining,
             callback=CallbackList([checkpoints, progress, keep]),

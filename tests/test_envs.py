@@ -20,7 +20,7 @@ def make(graph_file, **kw):
 
 
 def test_ids_are_registered():
-    assert "manigraph/PegInHoleRecovery-v0" in ENV_IDS and len(ENV_IDS) == 6
+    assert "manigraph/PegInHoleRecovery-v0" in ENV_IDS and len(ENV_IDS) == 9
     for i in ENV_IDS:
         assert i in gym.registry
     assert manigraph.envs.__name__ == "manigraph.envs"
@@ -229,31 +229,49 @@ def test_a_probe_presses_as_hard_as_the_demonstrations_did():
     assert pressing.motions == carrying.motions == turning.motions == []
 
 
-def scripted_regrasp(env, seed: int) -> tuple[bool, dict, dict]:
-    """Steered by ground truth (test harness only): from the off-centre pinch, open 16 mm, move
-    the hand along the pinch by the cylinder's offset, and close 16 mm (the pinch's grip again)."""
-    env.reset(seed=seed)
-    ep = env.episode
-    steps = int(round(ep.perturbation.object_offset[0] / 0.002))
-    assert env.driver.scale[5] == 0.002  # the grasp's grip step, m
-    plan = [[0, 0, 0, 0, 0, -1]] * 8 + [[1, 0, 0, 0, 0, 0]] * steps + [[0, 0, 0, 0, 0, 1]] * 8
-    terminated, info = False, {}
-    for a in plan + [[0] * 6] * 20:
-        _, _, terminated, _, info = env.step(np.array(a, np.float32))
-        if terminated:
-            break
-    return terminated, info, ep.contact_state()
+def test_a_corrective_retry_displaced_along_the_pinch_recovers_an_off_centre_pinch():
+    """The retry kind: one step lets go, moves over the pinch's start displaced by the action
+    and pinches again. Displaced ~2 cm along the pinch (the cylinder is 19-24 mm off) the lift's
+    probe confirms it with the cylinder up; the undisplaced retry (the papers' retry, without
+    its +1 N) fails at every one of its four attempts, then the episode is truncated."""
+    from manigraph.envs.registration import RETRY_ATTEMPTS
 
-
-def test_an_off_centre_pinch_is_recovered_by_pinching_again_and_the_lift_confirms_it():
-    """The grasp's recovery may open the fingers 20 mm, enough to let go of a cylinder held by
-    its edge: pinched again around its centre, the oracle's probe (the lift, then explorations)
-    confirms it with the cylinder up in the hand. Without skipping ahead: pinched again on the
-    table reads like placed, which the release's probe would have confirmed."""
-    env = gym.make("manigraph/GraspRecovery-v0", failure_case="off_centre").unwrapped
-    assert env.oracle_config["skip_ahead"] is False
+    env = gym.make("manigraph/GraspRetry-v0", failure_case="off_centre")
+    assert env.spec.max_episode_steps == RETRY_ATTEMPTS
+    along = np.array([0.7, 0, 0, 0, 0, 0], np.float32)  # 21 mm
     for seed in (0, 1):
-        terminated, info, state = scripted_regrasp(env, seed)
-        assert terminated and info["oracle_success"], f"seed {seed}: not confirmed"
+        _, info = env.reset(seed=seed)
+        assert info["failure_start"] and info["skill"] == 1  # the pinch failed
+        _, reward, terminated, truncated, info = env.step(along)
+        state = env.unwrapped.episode.contact_state()
+        assert terminated and info["oracle_success"] and reward > 4, f"seed {seed}"
         assert info["skill"] == 2 and state["grasp"] and state["lift_off"], f"seed {seed}"
+    env.reset(seed=0)
+    for k in range(RETRY_ATTEMPTS):
+        _, _, terminated, truncated, info = env.step(np.zeros(6, np.float32))
+        assert not terminated and not info["oracle_success"]
+        assert truncated == (k == RETRY_ATTEMPTS - 1)
+    env.close()
+
+
+def test_a_retry_keeps_a_held_tool_in_the_hand_and_reports_its_choice():
+    """Only the fingers the failed skill closes let go: the peg's skills hold the peg all
+    along, so a retry moves it, held, over the displaced start. The observation reports the
+    retry's displacement (per cm), force (per 5 N) and grip change (per 2 mm)."""
+    from manigraph.envs.retry import RETRY_FORCE, RETRY_GRIP, RETRY_SCALE
+
+    env = gym.make("manigraph/PegInHoleRetry-v0")
+    env.reset(seed=0)
+    ep = env.unwrapped.episode
+    grip = ep.controller.fingers.copy()
+    action = np.array([0.1, 0.2, 0.0, 0.0, 0.5, -0.4], np.float32)
+    obs, *_ = env.step(action)
+    names = [name for name, _ in ep.motions]
+    assert "retry_let_go" in names and names.index("retry_let_go") < names.index("retry_lower")
+    let_go = ep.motions[names.index("retry_let_go")][1]
+    assert np.allclose(ep._rows["actions"][let_go + 1][6:], grip)  # the peg stays held
+    assert np.allclose(obs[:3], RETRY_SCALE[:3] * action[:3] / 0.01, atol=1e-5)
+    assert np.isclose(obs[4], RETRY_FORCE * 0.5 / 5.0) and np.isclose(
+        obs[5], -0.4 * RETRY_GRIP / 0.002
+    )
     env.close()

@@ -123,3 +123,34 @@ def test_the_plan_carries_the_force_each_skill_ended_with(tiny_peg_run):
     for ps in plan:
         assert np.allclose(ps.force, nodes[ps.skill]["target_force"][:3])
     assert plan[-1].force[2] < -1.0
+
+
+def test_a_retry_policy_takes_over_where_the_pinch_failed_and_the_task_goes_on():
+    """Evaluation acts as the grasp's retry environment does: where the oracle sees the pinch
+    fail, the recovery policy's actions are corrective retries (at most four). Displaced along
+    the pinch by the cylinder's offset (ground truth, test harness only), the first is
+    confirmed and the rest of the graph places the cylinder; the undisplaced retry fails four
+    times and so does the task."""
+    from manigraph.envs.oracle_env import load_task_graph
+    from manigraph.envs.registration import RETRY_ATTEMPTS
+    from manigraph.envs.retry import RETRY_SCALE
+    from manigraph.envs.tasks import TaskConfig
+    from manigraph.skills import replay_plan
+
+    cfg = TaskConfig("grasp")
+    graph = load_task_graph(cfg, None)
+    plan = replay_plan(graph.skill_graph)
+    perturbation = failures.failure_case(cfg, "off_centre").draw(np.random.default_rng(0))
+    along = perturbation.object_offset[0] / RETRY_SCALE[0]
+    for shift, recovered in ((along, True), (0.0, False)):
+        action = np.array([shift, 0, 0, 0, 0, 0], np.float32)
+        ep = Episode(cfg, perturbation, seed=6)
+        try:
+            policy = lambda obs, a=action: a  # noqa: E731
+            result, _ = replay.GraphReplay(plan, graph, recovery=policy).run(ep)
+            retries = sum(name == "retry_1" for name, _ in ep.motions)  # the pinch's
+        finally:
+            ep.close()
+        assert result.first_failure == 1 and result.runs[1].recovered is recovered
+        assert result.success is recovered and result.oracle_goal is recovered
+        assert retries == (1 if recovered else RETRY_ATTEMPTS)

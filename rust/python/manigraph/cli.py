@@ -124,7 +124,13 @@ def pipeline(args: argparse.Namespace) -> int:
 
     options = RunOptions.quick(args.seed) if args.quick else RunOptions(seed=args.seed)
     if args.timesteps is not None:
-        options = dataclasses.replace(options, timesteps=args.timesteps)
+        from manigraph.envs.tasks import make_task
+        from manigraph.pipeline.stages import task_config
+
+        # The steps of the task's recovery kind (2 mm steps, or corrective retries).
+        retry = make_task(task_config(args.task)).recovery_kind == "retry"
+        key = "retry_timesteps" if retry else "timesteps"
+        options = dataclasses.replace(options, **{key: args.timesteps})
     options = dataclasses.replace(options, algo=args.algo)
     out = args.out or f"runs/{args.task}{'-quick' if args.quick else ''}"
     t0 = time.perf_counter()
@@ -186,7 +192,12 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--out", default=None, help="run folder (default: runs/TASK[-quick])")
         p.add_argument("--quick", action="store_true", help="small sizes: ~8 min on 2 cores")
         p.add_argument("--seed", type=int, default=0)
-        p.add_argument("--timesteps", type=int, default=None, help="RL training steps")
+        p.add_argument(
+            "--timesteps",
+            type=int,
+            default=None,
+            help="RL training steps (for the grasp: corrective retries)",
+        )
         p.add_argument(
             "--algo", choices=("ppo", "sac"), default="ppo", help="recovery learner (default: ppo)"
         )

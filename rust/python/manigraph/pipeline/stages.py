@@ -58,13 +58,18 @@ class RunOptions:
     explorations: int = 20  # nominal and as many perturbed (METHODS §5: 20 + 20)
     held_out: int = 20  # explorations per condition for mode detection
     evaluations: int = 20  # executions per condition per policy
-    timesteps: int = 30000
+    timesteps: int = 30000  # training steps of a recovery in 2 mm steps (peg, unscrew)
     seed: int = 0
     algo: str = "ppo"  # the recovery learner: "ppo" or "sac" (configs/rl/ALGO.toml)
+    retry_timesteps: int = 1500  # training steps of a recovery by corrective retries (grasp)
 
     @classmethod
     def quick(cls, seed: int = 0) -> RunOptions:
-        return cls(6, 6, 4, 10, 20000, seed)
+        return cls(6, 6, 4, 10, 20000, seed, retry_timesteps=1000)
+
+    def training_steps(self, kind: str) -> int:
+        """The training steps of a recovery of ``kind`` (``Task.recovery_kind``)."""
+        return self.retry_timesteps if kind == "retry" else self.timesteps
 
     def validate(self) -> None:
         from manigraph.policies.training import ALGOS
@@ -126,6 +131,7 @@ class Run:
             # Folders written before the learner was an option trained PPO.
             if isinstance(old.get("options"), dict):
                 old["options"].setdefault("algo", "ppo")
+                old["options"].setdefault("retry_timesteps", self.options.retry_timesteps)
             for key in ("manigraph_version", "task", "options"):
                 if old.get(key) != manifest[key]:
                     raise RunFolderError(
@@ -350,22 +356,25 @@ class Run:
         model = self.path("rl") / "model.zip"
         done = self.path("rl") / "done.json"
         if not done.exists():
+            from manigraph.envs.tasks import make_task
+
             algo = self.options.algo
-            _say(f"training a {algo.upper()} recovery policy for {self.options.timesteps} steps")
+            kind = make_task(self.config).recovery_kind
+            steps = self.options.training_steps(kind)
+            what = "corrective retries" if kind == "retry" else "steps"
+            _say(f"training a {algo.upper()} recovery policy for {steps} {what}")
             self.graph()
             t0 = time.perf_counter()
             train(
                 self.config,
                 self.path("graph.json"),
                 self.path("rl"),
-                self.options.timesteps,
+                steps,
                 algo=algo,
                 seed=self.options.seed,
                 show=self.show,
             )
-            write_json(
-                done, {"timesteps": self.options.timesteps, "seconds": time.perf_counter() - t0}
-            )
+            write_json(done, {"timesteps": steps, "seconds": time.perf_counter() - t0})
         return model
 
     def evaluate(self) -> dict:
@@ -386,9 +395,7 @@ class Run:
         out = {
             "rl": rl,
             "oracle": oracle_agreement(pairs),
-            "modes": mode_detection(
-                self.graph(), train.exploration_states(), labels, held, train=train
-            ),
+            "modes": mode_detection(self.graph(), train, labels, held),
         }
         write_json(p, out)
         return out
