@@ -303,18 +303,32 @@ class GraphReplay:
             if self.after_skill is not None:
                 self.after_skill(episode, i, ps)
             # With skip_ahead the oracle may have recognised a skill further on: go on after it.
+            # After a recovery, go on after the skill its probe ran (whatever the judge).
             online = watch is not None and self.goal_detection and self.judge == "online"
-            at = watch.skill if online else ps.skill
+            at = watch.skill if online or run.recovered else ps.skill
             i = max(i, plan_index.get(at, i)) + 1
         if watch is not None:
             # The task's verdict: the goal skill's success held at the end, and every skill on
             # the way seen to succeed (or recovered). Grasp ends as it began, the cylinder on
-            # the table and the hand empty: only the lift's verdict tells a slip.
+            # the table and the hand empty: only the lift's verdict tells a slip. A recovery
+            # confirmed in a success mode no skill before it ends in shows a state only the
+            # skills before it lead to: their verdicts are superseded (four pinch retries that
+            # missed, then a lift retry that brought the cylinder up, confirmed, was a task
+            # judged failed that succeeded). The release's empty hand on the table is the
+            # reach's too: it supersedes nothing.
+            recovered = [k for k, r in enumerate(result.runs) if r.recovered and self._new(r)]
+            since = recovered[-1] if recovered else 0
             result.oracle_goal = watch.goal_held and all(
-                r.goal_detected or r.recovered for r in result.runs
+                r.goal_detected or r.recovered for r in result.runs[since:]
             )
         result.success = bool(episode.recording().success)
         return result, watch
+
+    def _new(self, run: SkillRun) -> bool:
+        """Whether ``run``'s skill ends in a success mode no skill before it in the plan does."""
+        before = [p.skill for p in self.plan[: [p.skill for p in self.plan].index(run.skill)]]
+        mode = self.graph.success_mode(run.skill)
+        return mode is not None and all(self.graph.success_mode(b) != mode for b in before)
 
     def _explore_and_judge(self, episode, watch, ps) -> bool:
         """Explores after the skill and judges the exploration against its modes."""

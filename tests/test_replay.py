@@ -154,3 +154,26 @@ def test_a_retry_policy_takes_over_where_the_pinch_failed_and_the_task_goes_on()
         assert result.first_failure == 1 and result.runs[1].recovered is recovered
         assert result.success is recovered and result.oracle_goal is recovered
         assert retries == (1 if recovered else RETRY_ATTEMPTS)
+
+
+def test_a_recovery_supersedes_earlier_verdicts_only_in_a_state_of_progress():
+    """A confirmed recovery into a success mode that no earlier skill ends in (the lift's:
+    the cylinder up in the hand) shows that the skills before it did their part; one into a
+    mode an earlier skill ends in too (the release's empty hand on the table, the reach's as
+    well) shows nothing of them."""
+    from manigraph.envs.oracle_env import load_task_graph
+    from manigraph.envs.tasks import TaskConfig
+    from manigraph.skills import replay_plan
+
+    cfg = TaskConfig("grasp")
+    graph = load_task_graph(cfg, None)
+    plan = replay_plan(graph.skill_graph)
+    replayer = replay.GraphReplay(plan, graph)
+    reach, pinch, lift, place, release, retreat = (p.skill for p in plan)
+    assert graph.success_mode(release) == graph.success_mode(reach)
+
+    def run(skill):
+        return replay.SkillRun(skill, 0, 1, goal_detected=False, attempts=1, recovered=True)
+
+    assert replayer._new(run(pinch)) and replayer._new(run(lift))
+    assert not replayer._new(run(release))
