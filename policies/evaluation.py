@@ -185,7 +185,8 @@ def mode_detection(graph: ManipulationGraph, train, train_labels, held_out):
     for every mode of its state that lists its skill: the grasp's two empty-hand modes, the
     hand at the table and the hand up high, both list the reach, so that each missed the
     explorations the other detected.) Each mode is named by the state most of its training
-    explorations probed.
+    explorations probed; a held-out exploration of a kind no training exploration showed is
+    expected in the first mode of its state's name that lists its skill.
 
     Beside the spectral detector, the contact-state templates of 002
     (``template_detection_rate``): templates learned by counting the 15-region level
@@ -199,10 +200,20 @@ def mode_detection(graph: ManipulationGraph, train, train_labels, held_out):
     votes: dict[tuple[int, str], Counter] = {}
     for k, st, lab in zip(train_skills, train_states, labels, strict=True):
         votes.setdefault((int(k), st), Counter())[lab] += 1
-    expected = [
-        votes[(int(k), st)].most_common(1)[0][0] if (int(k), st) in votes else None
-        for k, st in zip(skills, states, strict=True)
-    ]
+    names = {}
+    for m in range(graph.num_modes):
+        members = [st for st, lab in zip(train_states, labels, strict=True) if lab == m]
+        names[m] = Counter(members).most_common(1)[0][0] if members else "?"
+
+    def expected_mode(skill: int, state: str) -> int | None:
+        if (skill, state) in votes:
+            return votes[(skill, state)].most_common(1)[0][0]
+        # A kind no training exploration showed: the first mode of its state that lists its
+        # skill, as before (a miss when the detector says otherwise).
+        named = [m["id"] for m in graph.modes if names[m["id"]] == state and skill in m["skills"]]
+        return named[0] if named else None
+
+    expected = [expected_mode(int(k), st) for k, st in zip(skills, states, strict=True)]
     templates = None
     if train.regions is not None and held_out.regions is not None:
         templates = _mode_templates(train, labels)
@@ -210,13 +221,12 @@ def mode_detection(graph: ManipulationGraph, train, train_labels, held_out):
     out = []
     for mode in graph.modes:
         m = mode["id"]
-        members = [st for st, lab in zip(train_states, labels, strict=True) if lab == m]
         idx = [i for i, e in enumerate(expected) if e == m]
         hits = sum(int(graph.classify(feats[i]).mode == m) for i in idx)
         row = {
             "id": m,
             "kind": mode["kind"],
-            "state": Counter(members).most_common(1)[0][0] if members else "?",
+            "state": names[m],
             "skills": mode["skills"],
             "detection_rate": hits / len(idx) if idx else None,
             "explorations": len(idx),
