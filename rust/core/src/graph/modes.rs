@@ -50,6 +50,13 @@ pub struct ModeSet {
 /// state agree closely, and the local scale alone split states into sub-blobs of 3.
 pub const MODE_SIGMA_FLOOR: f64 = 0.2;
 
+/// k-means++ restarts of mode discovery (the spectral default is 10): explorations come in
+/// groups of very different sizes (a grasp at the papers' sizes: 189 of 300 with the hand
+/// empty, 20 with the cylinder up), and with 10 restarts the best of k = 11 clusterings merged
+/// the cylinder up in the hand into the empty hand while splitting small groups; 100 restarts
+/// find the clustering that keeps it apart. Cheap: k-means on an n x k embedding.
+pub const MODE_KMEANS_RESTARTS: usize = 100;
+
 /// Options of [`discover_modes`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct ModeOptions {
@@ -231,6 +238,7 @@ pub fn discover_modes(
         max_clusters: max,
         seed: options.seed,
         sigma_floor: Some(MODE_SIGMA_FLOOR),
+        n_init: MODE_KMEANS_RESTARTS,
         ..SpectralOptions::default()
     };
     let isolated = match options.n_modes {
