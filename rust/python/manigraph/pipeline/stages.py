@@ -388,7 +388,8 @@ class Run:
         ev = self._evaluate("rl", policy)
         base = self.baselines()
         rl = {**ev.to_mapping(), "oracle_verdicts": ev.oracle_verdicts}
-        pairs = [tuple(v) for n, b in base.items() if n != "random" for v in b["oracle_verdicts"]]
+        # Every policy's executions, the random recovery's too: its odd states test the oracle.
+        pairs = [tuple(v) for b in base.values() for v in b["oracle_verdicts"]]
         pairs += ev.oracle_verdicts
         train, held = self.explorations()
         labels = json.loads(self.path("mode_labels.json").read_text())
