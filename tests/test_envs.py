@@ -257,7 +257,8 @@ def test_a_corrective_retry_displaced_along_the_pinch_recovers_an_off_centre_pin
 def test_a_retry_keeps_a_held_tool_in_the_hand_and_reports_its_choice():
     """Only the fingers the failed skill closes let go: the peg's skills hold the peg all
     along, so a retry moves it, held, over the displaced start. The observation reports the
-    retry's displacement (per cm), force (per 5 N) and grip change (per 2 mm)."""
+    retry's displacement (per cm), force (per 5 N) and grip change (per 2 mm); an action of
+    the wrong shape or outside the space is refused, as in the other kinds."""
     from manigraph.envs.retry import RETRY_FORCE, RETRY_GRIP, RETRY_SCALE
 
     env = gym.make("manigraph/PegInHoleRetry-v0")
@@ -274,4 +275,7 @@ def test_a_retry_keeps_a_held_tool_in_the_hand_and_reports_its_choice():
     assert np.isclose(obs[4], RETRY_FORCE * 0.5 / 5.0) and np.isclose(
         obs[5], -0.4 * RETRY_GRIP / 0.002
     )
+    for bad in (np.zeros(5, np.float32), np.full(6, np.nan, np.float32), np.full(6, 2, np.float32)):
+        with pytest.raises(ActionError):
+            env.step(bad)
     env.close()

@@ -178,3 +178,30 @@ def test_sac_trains_a_recovery_policy_against_the_oracle(tiny_peg_run, tmp_path)
         assert action.shape == env.action_space.shape and np.all(np.isfinite(action))
     finally:
         env.close()
+
+
+def test_the_grasp_trains_corrective_retries_and_keeps_the_best(tmp_path):
+    """The grasp's recovery kind is the retry: training runs on GraspRetry-v0 (environments
+    stepped one by one: a retry's frames are as long as its skill), scores the policy on
+    selection episodes at the end and keeps it; the policy acts on retry observations."""
+    import numpy as np
+
+    from manigraph.envs.oracle_env import bundled_graph_path
+    from manigraph.envs.tasks import TaskConfig, make_task
+    from manigraph.policies.training import load_policy, make_env, train
+
+    cfg = TaskConfig("grasp")
+    assert make_task(cfg).recovery_kind == "retry"
+    graph = bundled_graph_path(cfg)
+    model = train(cfg, graph, tmp_path / "rl", 8, algo="sac", show=False)
+    assert model.num_timesteps >= 8
+    best = json.loads((tmp_path / "rl" / "best.json").read_text())
+    assert best["of"] == 5 and 0 <= best["score"] <= 5
+    env = make_env(cfg, graph, "retry")
+    try:
+        obs, _ = env.reset(seed=3)
+        action = load_policy(tmp_path / "rl" / "model.zip", "sac")(obs)
+        assert action.shape == env.action_space.shape and np.all(np.abs(action) <= 1)
+        assert env.spec.id == "manigraph/GraspRetry-v0"
+    finally:
+        env.close()
