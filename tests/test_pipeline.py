@@ -205,3 +205,21 @@ def test_the_grasp_trains_corrective_retries_and_keeps_the_best(tmp_path):
         assert env.spec.id == "manigraph/GraspRetry-v0"
     finally:
         env.close()
+
+
+def test_a_run_folder_records_its_failure_case(tiny_peg_run, tmp_path):
+    """The failure case is part of a run folder's manifest: a grasp folder from before it was
+    recorded ran under `slip` (the grasp's first case then) and is refused now that
+    `off_centre` is; a peg folder from then resumes (its case is unchanged)."""
+    assert json.loads((tiny_peg_run.path("run.json")).read_text())["failure_case"] == "miss_groove"
+    for task, refused in (("peg", False), ("grasp", True)):
+        out = tmp_path / task
+        Run(out, task, tiny_peg_run.options, show=False)
+        manifest = json.loads((out / "run.json").read_text())
+        del manifest["failure_case"]
+        (out / "run.json").write_text(json.dumps(manifest))
+        if refused:
+            with pytest.raises(RunFolderError, match="failure_case = 'slip'"):
+                Run(out, task, tiny_peg_run.options, show=False)
+        else:
+            Run(out, task, tiny_peg_run.options, show=False)

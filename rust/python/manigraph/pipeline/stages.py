@@ -114,11 +114,15 @@ class Run:
         return self.out / name
 
     def _check_or_write_manifest(self) -> None:
+        from manigraph.envs import failures
+
         manifest = {
             "manigraph_version": __version__,
             "task": self.task,
             "task_config": self.config.to_mapping(),
             "options": asdict(self.options),
+            # The perturbation mode discovery, the baselines and training run under.
+            "failure_case": failures.failure_case(self.config).name,
         }
         p = self.path("run.json")
         if p.exists():
@@ -132,7 +136,13 @@ class Run:
             if isinstance(old.get("options"), dict):
                 old["options"].setdefault("algo", "ppo")
                 old["options"].setdefault("retry_timesteps", self.options.retry_timesteps)
-            for key in ("manigraph_version", "task", "options"):
+            # Folders written before the failure case was recorded ran each task's first case
+            # then: the grasp's was `slip` (now `off_centre`), the others' are unchanged.
+            if "failure_case" not in old:
+                old["failure_case"] = (
+                    "slip" if self.config.task == "grasp" else manifest["failure_case"]
+                )
+            for key in ("manigraph_version", "task", "options", "failure_case"):
                 if old.get(key) != manifest[key]:
                     raise RunFolderError(
                         f"{self.out} was written with {key} = {old.get(key)!r}, this run has "
