@@ -172,10 +172,7 @@ class OracleEnv(gym.Env):
             else:
                 self.start_skill = self.plan[-1].skill  # no failure: a start at the last skill
                 failed = result.runs[-1]
-        if self.kind == "retry":
-            self.driver = recovery_driver(self.episode, failed, self.plan, kind="retry")
-        else:
-            self.driver = Driver(self.episode)
+        self.driver = recovery_driver(self.episode, failed, self.plan, kind=self.kind)
         self._belief = np.full(self.n_modes, 1.0 / self.n_modes)
         return self.start_skill
 

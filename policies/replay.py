@@ -120,8 +120,9 @@ def recovery_driver(
     kind: str | None = None,
 ) -> Driver:
     """The driver a recovery of ``run`` (the skill whose goal was not detected) acts through:
-    2 mm steps (``kind="recovery"``) or corrective retries of that skill (``"retry"``, see
-    :mod:`manigraph.envs.retry`); by default as the task's ``recovery_kind`` says."""
+    corrective retries of that skill for ``kind="retry"`` (see :mod:`manigraph.envs.retry`),
+    2 mm steps for any other kind (an environment's ``"recovery"`` or ``"task"``); by default
+    as the task's ``recovery_kind`` says."""
     if (kind or episode.task.recovery_kind) != "retry":
         return Driver(episode)
     skill = next((p for p in plan or [] if p.skill == run.skill), None)

@@ -128,9 +128,8 @@ def pipeline(args: argparse.Namespace) -> int:
         from manigraph.pipeline.stages import task_config
 
         # The steps of the task's recovery kind (2 mm steps, or corrective retries).
-        retry = make_task(task_config(args.task)).recovery_kind == "retry"
-        key = "retry_timesteps" if retry else "timesteps"
-        options = dataclasses.replace(options, **{key: args.timesteps})
+        kind = make_task(task_config(args.task)).recovery_kind
+        options = options.with_training_steps(kind, args.timesteps)
     options = dataclasses.replace(options, algo=args.algo)
     out = args.out or f"runs/{args.task}{'-quick' if args.quick else ''}"
     t0 = time.perf_counter()

@@ -18,7 +18,7 @@ from __future__ import annotations
 import json
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -69,7 +69,15 @@ class RunOptions:
 
     def training_steps(self, kind: str) -> int:
         """The training steps of a recovery of ``kind`` (``Task.recovery_kind``)."""
-        return self.retry_timesteps if kind == "retry" else self.timesteps
+        return getattr(self, self._steps_field(kind))
+
+    def with_training_steps(self, kind: str, steps: int) -> RunOptions:
+        """These options with ``steps`` training steps for a recovery of ``kind``."""
+        return replace(self, **{self._steps_field(kind): steps})
+
+    @staticmethod
+    def _steps_field(kind: str) -> str:
+        return "retry_timesteps" if kind == "retry" else "timesteps"
 
     def validate(self) -> None:
         from manigraph.policies.training import ALGOS
