@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from manigraph.envs.tasks import NOMINAL, Perturbation, TaskConfig, TaskConfigError
+from manigraph.envs.tasks import Perturbation, TaskConfig, TaskConfigError
 
 
 @dataclass(frozen=True)
@@ -83,8 +83,14 @@ def failure_case(config: TaskConfig, name: str | None = None) -> FailureCase:
 
 
 def nominal(config: TaskConfig, rng: np.random.Generator) -> Perturbation:
-    """The world as demonstrated, with the small placement differences of a real setup (+-1 mm;
-    the screw sits in a fixture)."""
+    """The world as demonstrated, with the small placement differences of a real setup (+-1 mm).
+
+    The screw's block sits in a rail along the slot: across it, 0.3 mm off would put the blade
+    (0.6 mm) beside the 1.2 mm slot, which no replay of a learned target survives (the teacher
+    aims at the slot it sees); along it, the block sits within +-1 mm. Without that spread mode
+    discovery saw the blade only ever centred in the slot, and the oracle called a blade 0.5 mm
+    along it a failure of the twist that ground truth calls a success.
+    """
     if config.task == "unscrew":
-        return NOMINAL
+        return Perturbation(object_offset=(float(rng.uniform(-0.001, 0.001)), 0.0))
     return Perturbation(object_offset=tuple(rng.uniform(-0.001, 0.001, size=2)))

@@ -11,10 +11,12 @@ the pinch and pinching again, which PPO did not find in 20,480 steps; as one ret
 ~2 cm it is one choice. What the agent learns is still what the oracle pays for: where to
 retry from, as the signals of the failure tell it.
 
-Action (``ACTION_DIM`` = 6, each in [-1, 1]): the start's displacement x, y, z (``RETRY_SCALE``:
-30, 30, 10 mm at 1) and yaw (0.3 rad), extra desired force along -z (``RETRY_FORCE`` N at 1,
-none at or below 0) and the grip's change (``RETRY_GRIP`` m more closing at 1, less at -1). One
-step is one retry: ``RETRY_ATTEMPTS`` (``envs.registration``) of them at most per episode.
+Action (``ACTION_DIM`` = 6, each in [-1, 1]): the start's displacement x, y, z and its yaw,
+extra desired force along -z (none at or below 0) and the grip's change (more closing at 1,
+less at -1), each scaled by the task's :class:`~manigraph.envs.tasks.RetryExtents` (by default
+``RETRY_SCALE``: 30, 30, 10 mm and 0.3 rad, ``RETRY_FORCE`` N, ``RETRY_GRIP`` m; unscrewing's
+are narrower: its blade has 0.3 mm across the slot). One step is one retry:
+``RETRY_ATTEMPTS`` (``envs.registration``) of them at most per episode.
 """
 
 from __future__ import annotations
@@ -24,10 +26,12 @@ import numpy as np
 from manigraph.envs.control import Motion
 from manigraph.envs.driver import Driver
 from manigraph.envs.episodes import Episode
+from manigraph.envs.tasks import RetryExtents
 
-RETRY_SCALE = np.array([0.03, 0.03, 0.01, 0.3])
-RETRY_FORCE = 2.0  # N
-RETRY_GRIP = 0.005  # m
+_DEFAULT = RetryExtents()
+RETRY_SCALE = np.array([*_DEFAULT.displacement, _DEFAULT.yaw])
+RETRY_FORCE = _DEFAULT.force  # N
+RETRY_GRIP = _DEFAULT.grip  # m
 #: Height above the higher of the failed end and the skill's start at which the hand moves over.
 CLEARANCE = 0.005  # m
 #: How far (m) the fingers a skill closes open beyond its starting grip to let go: an
@@ -54,14 +58,17 @@ class RetryDriver(Driver):
         self.skill_target = np.asarray(target, dtype=float).copy()
         super().__init__(episode)
         self.retry_grip = np.asarray(skill.grip, dtype=float).copy()
+        extents = episode.task.retry_extents
+        self.retry_scale = np.array([*extents.displacement, extents.yaw])
+        self.max_force, self.max_grip = extents.force, extents.grip
 
     def act(self, action: np.ndarray) -> np.ndarray:
         """One retry; returns its raw oracle frames (n, 64), from letting go to the hold."""
         a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
-        shift = a[:4] * RETRY_SCALE
+        shift = a[:4] * self.retry_scale
         delta = np.array([shift[0], shift[1], shift[2], 0.0, 0.0, shift[3]])
-        force = RETRY_FORCE * max(float(a[4]), 0.0)
-        grip = np.asarray(self.skill.grip, dtype=float) + RETRY_GRIP * float(a[5])
+        force = self.max_force * max(float(a[4]), 0.0)
+        grip = np.asarray(self.skill.grip, dtype=float) + self.max_grip * float(a[5])
         ep, ctl = self.episode, self.episode.controller
         first = ep.frames
         here = ctl.pose.copy()
@@ -90,7 +97,7 @@ class RetryDriver(Driver):
             )
         )
         # What the observation reports: this retry's choice.
-        self.offset, self.force, self.grip = shift, force, float(RETRY_GRIP * a[5])
+        self.offset, self.force, self.grip = shift, force, float(self.max_grip * a[5])
         self.retry_grip = grip
         return ep.oracle_frames(first)
 

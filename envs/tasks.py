@@ -119,6 +119,17 @@ def _pose(x: float, y: float, z: float, yaw: float = 0.0) -> np.ndarray:
     return np.array([x, y, z, 0.0, 0.0, yaw])
 
 
+@dataclass(frozen=True)
+class RetryExtents:
+    """How far a corrective retry (``envs.retry``) goes at full action: the start's displacement
+    (m, along x, y, z), its turn (rad), the extra force along -z (N) and the grip's change (m)."""
+
+    displacement: tuple[float, float, float] = (0.03, 0.03, 0.01)
+    yaw: float = 0.3
+    force: float = 2.0
+    grip: float = 0.005
+
+
 class Task:
     """A task's scene, demonstrator and ground truth; subclasses fill them in."""
 
@@ -135,6 +146,8 @@ class Task:
     #: controller (``envs.driver``), or ``"retry"``, corrective retries of the failed skill
     #: from a displaced start (``envs.retry``).
     recovery_kind: str = "recovery"
+    #: How far a corrective retry goes at full action (``recovery_kind = "retry"``).
+    retry_extents: RetryExtents = RetryExtents()
 
     def __init__(self, config: TaskConfig) -> None:
         self.config = config
@@ -278,6 +291,13 @@ class UnscrewTask(Task):
     """Bring a held screwdriver to a screw, insert the blade into the slot, twist until it turns."""
 
     events = ("tip_contact", "insertion", "loosen")
+    #: The blade beside the head is recovered by landing it again, displaced: 2 mm steps
+    #: lifting it over the head's end, along and down again are a sequence PPO never met.
+    recovery_kind = "retry"
+    #: The blade (0.6 mm) has 0.3 mm either way across the 1.2 mm slot and misses it turned
+    #: by 0.05 rad, where the grasp's extents (30 mm, 0.3 rad) would put a random retry;
+    #: along the slot the head is 10 mm long. A held tool opened 5 mm would drop: 1 mm of grip.
+    retry_extents = RetryExtents(displacement=(0.012, 0.001, 0.003), yaw=0.03, grip=0.001)
 
     def scene(self, perturbation: Perturbation = NOMINAL) -> Scene:
         return scenes.unscrew_scene(

@@ -21,10 +21,11 @@ class UnscrewEnv(OracleEnv):
     x, y, z and 0.02 rad in yaw, the desired contact force along -z changes by up to 0.5 N (kept
     in [0, 10] N) and the fingers close or open by up to 0.5 mm (within 5 mm of the skill's
     grip). ``kind="retry"`` (``manigraph/<Task>Retry-v0``): one step is a corrective retry of
-    the failed skill (``manigraph.envs.retry``): the hand lets go (the fingers the skill
-    closes), moves over the skill's start displaced by up to 30 mm in x and y, 10 mm in z and
-    0.3 rad in yaw, and runs the skill again with up to 2 N more force and 5 mm more or less
-    grip. An action outside the space raises :class:`~manigraph.envs.ActionError`.
+    the failed skill (``manigraph.envs.retry``): the hand, the screwdriver held, moves over the
+    skill's start displaced by up to 12 mm in x (along the slot), 1 mm in y, 3 mm in z and
+    0.03 rad in yaw (the blade has 0.3 mm across the slot; ``UnscrewTask.retry_extents``), and
+    runs the skill again with up to 2 N more force and 1 mm more or less grip. An action
+    outside the space raises :class:`~manigraph.envs.ActionError`.
 
     ## Observation Space
     ``Box(-10, 10, (18 + n_modes + n_skills,), float32)``: commanded displacement (x, y, z per
@@ -62,7 +63,9 @@ class UnscrewEnv(OracleEnv):
     ``render_mode`` ("rgb_array").
 
     ## Version History
-    - v0: initial release; the retry kind added (same version: the other kinds unchanged).
+    - v0: initial release; the retry kind added (same version: the other kinds unchanged),
+      with unscrewing's narrower extents; the learned recovery of ``manigraph run unscrew`` acts
+      on it. Nominal worlds (``kind="task"``) place the screw within +-1 mm along its slot.
     """
 
     def __init__(

@@ -223,3 +223,21 @@ def test_a_run_folder_records_its_failure_case(tiny_peg_run, tmp_path):
                 Run(out, task, tiny_peg_run.options, show=False)
         else:
             Run(out, task, tiny_peg_run.options, show=False)
+
+
+def test_a_run_folder_records_how_its_recovery_acts(tiny_peg_run, tmp_path):
+    """A policy trained in 2 mm steps does not drive corrective retries: an unscrew folder
+    from before the recovery kind was recorded moved in steps and is refused now that
+    unscrewing retries; peg and grasp folders from then resume (their kinds are unchanged)."""
+    assert json.loads((tiny_peg_run.path("run.json")).read_text())["recovery_kind"] == "recovery"
+    for task, refused in (("peg", False), ("grasp", False), ("unscrew", True)):
+        out = tmp_path / task
+        Run(out, task, tiny_peg_run.options, show=False)
+        manifest = json.loads((out / "run.json").read_text())
+        del manifest["recovery_kind"]
+        (out / "run.json").write_text(json.dumps(manifest))
+        if refused:
+            with pytest.raises(RunFolderError, match="recovery_kind = 'recovery'"):
+                Run(out, task, tiny_peg_run.options, show=False)
+        else:
+            Run(out, task, tiny_peg_run.options, show=False)

@@ -156,6 +156,36 @@ def test_a_retry_policy_takes_over_where_the_pinch_failed_and_the_task_goes_on()
         assert retries == (1 if recovered else RETRY_ATTEMPTS)
 
 
+def test_a_retry_lands_the_blade_again_along_the_slot_and_the_screw_comes_loose():
+    """Unscrewing recovers by retries too: with the screw off along its slot, the blade lands
+    beside the head and the oracle sees the first skill fail. A retry displaced by the screw's
+    offset (ground truth, test harness only) lands it on the head, is confirmed, and the rest of
+    the graph turns the screw loose; displaced 3 mm further the blade sits off the slot's
+    middle, the twist fails and the oracle sees it."""
+    from manigraph.envs.oracle_env import load_task_graph
+    from manigraph.envs.tasks import TaskConfig, make_task
+    from manigraph.skills import replay_plan
+
+    cfg = TaskConfig("unscrew")
+    graph = load_task_graph(cfg, None)
+    plan = replay_plan(graph.skill_graph)
+    along_slot = make_task(cfg).retry_extents.displacement[0]
+    perturbation = failures.failure_case(cfg, "miss_head").draw(np.random.default_rng(3))
+    offset = perturbation.object_offset[0]
+    for shift, recovered in ((offset, True), (offset + 0.003, False)):
+        action = np.array([shift / along_slot, 0, 0, 0, 0, 0], np.float32)
+        ep = Episode(cfg, perturbation, seed=6)
+        try:
+            policy = lambda obs, a=action: a  # noqa: E731
+            result, _ = replay.GraphReplay(plan, graph, recovery=policy, judge="exploration").run(
+                ep
+            )
+        finally:
+            ep.close()
+        assert result.first_failure == 0
+        assert result.success is recovered and result.oracle_goal is recovered
+
+
 def test_a_recovery_supersedes_earlier_verdicts_only_in_a_state_of_progress():
     """A confirmed recovery into a success mode that no earlier skill ends in (the lift's:
     the cylinder up in the hand) shows that the skills before it did their part; one into a

@@ -195,7 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
             "--timesteps",
             type=int,
             default=None,
-            help="RL training steps (for the grasp: corrective retries)",
+            help="RL training steps (for the grasp and unscrewing: corrective retries)",
         )
         p.add_argument(
             "--algo", choices=("ppo", "sac"), default="ppo", help="recovery learner (default: ppo)"

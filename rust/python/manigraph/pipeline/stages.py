@@ -61,7 +61,7 @@ class RunOptions:
     timesteps: int = 30000  # training steps of a recovery in 2 mm steps (peg, unscrew)
     seed: int = 0
     algo: str = "ppo"  # the recovery learner: "ppo" or "sac" (configs/rl/ALGO.toml)
-    retry_timesteps: int = 1500  # training steps of a recovery by corrective retries (grasp)
+    retry_timesteps: int = 1500  # training steps of a recovery by retries (grasp, unscrew)
 
     @classmethod
     def quick(cls, seed: int = 0) -> RunOptions:
@@ -123,6 +123,7 @@ class Run:
 
     def _check_or_write_manifest(self) -> None:
         from manigraph.envs import failures
+        from manigraph.envs.tasks import make_task
 
         manifest = {
             "manigraph_version": __version__,
@@ -131,6 +132,9 @@ class Run:
             "options": asdict(self.options),
             # The perturbation mode discovery, the baselines and training run under.
             "failure_case": failures.failure_case(self.config).name,
+            # How the recovery acts (``Task.recovery_kind``): a policy trained on one kind
+            # does not drive the other.
+            "recovery_kind": make_task(self.config).recovery_kind,
         }
         p = self.path("run.json")
         if p.exists():
@@ -150,7 +154,11 @@ class Run:
                 old["failure_case"] = (
                     "slip" if self.config.task == "grasp" else manifest["failure_case"]
                 )
-            for key in ("manigraph_version", "task", "options", "failure_case"):
+            # Folders written before the recovery kind was recorded: the grasp's retried
+            # already, unscrewing moved in 2 mm steps (and its nominal screw sat exactly).
+            if "recovery_kind" not in old:
+                old["recovery_kind"] = "retry" if self.config.task == "grasp" else "recovery"
+            for key in ("manigraph_version", "task", "options", "failure_case", "recovery_kind"):
                 if old.get(key) != manifest[key]:
                     raise RunFolderError(
                         f"{self.out} was written with {key} = {old.get(key)!r}, this run has "
