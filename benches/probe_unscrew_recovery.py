@@ -9,9 +9,12 @@ A recovery the oracle cannot confirm here cannot be learned from its reward eith
 
     python3 benches/probe_unscrew_recovery.py [GRAPH]   (default: the bundled unscrew graph)
 
-Measured on the bundled graph (7 skills): the blade ends centred on the head, the probe's
-0.2 s turn drops it fully into the slot, and its exploration reads as failure mode M7 (window
-detector) or novel (exploration detector): not confirmed. See the notes of issue 6.
+Measured on the bundled graph (7 skills): the blade ends centred on the head; the probe runs
+the 0.2 s turn and, since the turn's success is one of the insert's failure modes, the insert,
+exploring after each. Seed 0: its exploration reads as the insert's success (window detector
+M3; ground truth inserted), confirmed. Seed 1: novel to both detectors (window d 2.0; ground
+truth inserted), not confirmed. (On the graph before, whose probe ran the turn alone: neither
+confirmed.) See the notes of issue 6.
 """
 
 from __future__ import annotations
@@ -33,8 +36,8 @@ def main() -> None:
     graph = env.graph
     probe = oracle_env.confirm_by_probe
 
-    def reporting_probe(oracle, index, episode, judgement, posture=None, plan=None):
-        out = probe(oracle, index, episode, judgement, posture, plan)
+    def reporting_probe(oracle, index, episode, judgement, posture=None, plan=None, g=None):
+        out = probe(oracle, index, episode, judgement, posture, plan, g)
         # The probe's exploration: from its last moment at rest (the next skill ran before it).
         first = [f for name, f in episode.motions if name == "explore_rest"][-1]
         frames = episode.oracle_frames(first)

@@ -156,6 +156,14 @@ def _press_as_demonstrated(episode: Episode, skill, travel: np.ndarray) -> None:
     episode.run(motion, lambda f: _too_hard(f) or float(f.ft[:3] @ along) >= press)
 
 
+def _shows_nothing_further(graph, skill: int, rest: list) -> bool:
+    """Whether ``skill``'s success mode is also a failure mode of the next skill in ``rest``."""
+    if graph is None or not rest:
+        return False
+    mode = graph.success_mode(skill)
+    return mode is not None and mode in graph.failure_modes(rest[0].skill)
+
+
 def confirm_by_probe(
     oracle,
     index: int,
@@ -163,6 +171,7 @@ def confirm_by_probe(
     judgement: dict,
     posture: dict | None = None,
     plan: list | None = None,
+    graph=None,
 ) -> dict:
     """The oracle's ``verify`` handshake for environment ``index`` of a batch judgement.
 
@@ -173,7 +182,11 @@ def confirm_by_probe(
     demonstrations did) and the exploratory movements follow in its posture, as mode
     discovery explored after it; a state that only looked like success (the peg hovering
     above the board, or resting in the groove beside the hole) then ends in one of the next
-    skill's failure modes. Otherwise the explorations run here, in ``posture`` (the skill's
+    skill's failure modes. With ``graph`` (the manipulation graph), a next skill whose success
+    mode is also a failure mode of the skill after it shows nothing that skill needs (the
+    unscrew's 0.2 s turn leaves the blade as a failed insert does, wherever along the slot it
+    sits): the probe runs the skill after it too, and so on, and the last one's success is
+    what confirms. Otherwise the explorations run here, in ``posture`` (the skill's
     grip, force and orientation, see :meth:`~manigraph.envs.driver.Driver.skill_posture`).
     The probe's reward terms are added to the step's and its verdicts replace the step's.
     Returns ``judgement``, updated in place.
@@ -183,16 +196,20 @@ def confirm_by_probe(
     pending = oracle.pending_skill(index)
     shown = None
     steps = plan or []
-    following = [(a, b) for a, b in zip(steps, steps[1:], strict=False) if a.skill == pending]
-    if following:
-        this, after = following[0]
+    at = next((k for k, p in enumerate(steps) if p.skill == pending), len(steps))
+    while at + 1 < len(steps):
+        this, after = steps[at], steps[at + 1]
         travel = after.target - this.target
         motion = Motion(
             f"confirm_{after.skill}", episode.controller.pose + travel, after.duration, after.grip
         )
         episode.run(motion, _too_hard)
         _press_as_demonstrated(episode, after, travel[:3])
-        shown, posture = after.skill, None
+        shown, posture, at = after.skill, None, at + 1
+        if not _shows_nothing_further(graph, after.skill, steps[at + 1 :]):
+            break
+        # As mode discovery went on: after the explorations of this skill.
+        explore(episode, rotations=explores_rotations(episode.config))
     rotations = explores_rotations(episode.config)
     first, last = explore(episode, rotations=rotations, posture=posture)
     confirmed = oracle.confirm(index, episode.oracle_frames(first, last), shown)

@@ -207,7 +207,7 @@ class OracleEnv(gym.Env):
         terminated, info)."""
         if j["verify"][i]:
             posture = self.driver.skill_posture()
-            confirm_by_probe(oracle, i, self.episode, j, posture, self.plan)
+            confirm_by_probe(oracle, i, self.episode, j, posture, self.plan, self.graph)
             frames = self.episode.oracle_frames(self.episode.frames - FRAMES_PER_STEP)
         frames = frames[-FRAMES_PER_STEP:]  # the state the step ended in (a retry's is long)
         self._belief = j["belief"][i]

@@ -166,7 +166,7 @@ def recover(
         j = rec.step(frames[None])
         if j["verify"][0]:
             start = episode.frames
-            confirm_by_probe(rec, 0, episode, j, driver.skill_posture(), plan)
+            confirm_by_probe(rec, 0, episode, j, driver.skill_posture(), plan, watch.oracle_graph)
             frames = episode.oracle_frames(start)
             watch.feed(frames)
         frames = frames[-FRAMES_PER_STEP:]

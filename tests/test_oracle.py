@@ -164,7 +164,7 @@ def test_a_success_can_be_confirmed_by_the_next_skill(graph):
         if oracle.step(frames_of(1.0, 5, rng)[None])["verify"][0]:
             break
     assert oracle.pending_skill(0) == reach
-    with pytest.raises(ValueError, match="follows it in the graph"):
+    with pytest.raises(ValueError, match="unknown skill"):
         oracle.confirm(0, frames_of(2.0, 60, rng), shown=reach + press + 5)
     # The environment ran the press skill and explored: its success mode shows.
     out = oracle.confirm(0, frames_of(2.0, 60, rng), shown=press)

@@ -381,6 +381,26 @@ impl SkillGraph {
             .collect())
     }
 
+    /// Whether a path of one or more edges leads from `from` to `to`.
+    pub fn leads_to(&self, from: usize, to: usize) -> Result<bool> {
+        self.check_skill(from)?;
+        self.check_skill(to)?;
+        let mut seen = vec![false; self.nodes.len()];
+        let mut frontier = vec![from];
+        while let Some(at) = frontier.pop() {
+            for e in self.edges.iter().filter(|e| e.from == at) {
+                if e.to == to {
+                    return Ok(true);
+                }
+                if !seen[e.to] {
+                    seen[e.to] = true;
+                    frontier.push(e.to);
+                }
+            }
+        }
+        Ok(false)
+    }
+
     pub(crate) fn check_skill(&self, skill: usize) -> Result<()> {
         if skill >= self.nodes.len() {
             return Err(Error::invalid(
@@ -519,6 +539,11 @@ mod tests {
         let path = g.sample_traversal(1, 10);
         assert_eq!(path.len(), 3);
         assert_eq!(g.traversal_probability(&path), 1.0);
+        // Along the chain, not back, not to itself; an unknown skill is an error.
+        let (a, b, c) = (path[0], path[1], path[2]);
+        assert!(g.leads_to(a, b).unwrap() && g.leads_to(a, c).unwrap());
+        assert!(!g.leads_to(c, a).unwrap() && !g.leads_to(a, a).unwrap());
+        assert!(g.leads_to(a, 7).is_err());
     }
 
     #[test]

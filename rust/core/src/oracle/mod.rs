@@ -608,8 +608,8 @@ impl Oracle {
     /// Judges the exploration `frames` (row-major `n x FRAME_DIM`, at least one window) that
     /// `env` ran after a judgement with `verify` set: the success is paid when the exploration
     /// shows the success mode of `shown`, otherwise the exploration's mode (or novelty) is
-    /// entered instead. `shown` is the pending skill itself (None), or a skill that follows it
-    /// in the graph when the environment ran that next skill before exploring: a success is
+    /// entered instead. `shown` is the pending skill itself (None), or a skill the graph leads
+    /// to from it when the environment ran the skills up to it before exploring: a success is
     /// real when the next skill can build on it (000 §III-E's transitions), and the next
     /// skill's failure modes are what a state that only looked like success leads to. On
     /// success the environment is at `shown` afterwards.
@@ -629,18 +629,11 @@ impl Oracle {
             ));
         };
         let shown = shown.unwrap_or(at);
-        if shown != at
-            && !self
-                .graph
-                .skills
-                .next_skills(at)?
-                .iter()
-                .any(|&(s, _)| s == shown)
-        {
+        if shown != at && !self.graph.skills.leads_to(at, shown)? {
             return Err(Error::invalid(
                 "shown",
                 shown,
-                format!("must be the pending skill {at} or a skill that follows it in the graph"),
+                format!("must be the pending skill {at} or a skill the graph leads to from it"),
             ));
         }
         let rows = check_frames("frames", frames)?;
@@ -1080,7 +1073,7 @@ mod tests {
         let mut rng = SplitMix64::new(13);
         assert!(step_until_verify(&mut o, 1.0, &mut rng));
         assert_eq!(o.pending_skill(0).unwrap(), Some(start));
-        // Only the pending skill or one that follows it can be shown.
+        // Only the pending skill or one the graph leads to from it can be shown.
         assert!(matches!(
             o.confirm(0, &batch(&[2.0], 40, &mut rng), Some(99)),
             Err(Error::InvalidParameter { .. })
