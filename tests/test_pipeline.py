@@ -207,22 +207,29 @@ def test_the_grasp_trains_corrective_retries_and_keeps_the_best(tmp_path):
         env.close()
 
 
+def _resume_without(key: str, cases, options, tmp_path) -> None:
+    """Writes a folder per task, drops ``key`` from its manifest as a folder from before it
+    was recorded, and resumes it: refused with the ``match`` given (or None: resumed)."""
+    for task, match in cases:
+        out = tmp_path / task
+        Run(out, task, options, show=False)
+        manifest = json.loads((out / "run.json").read_text())
+        del manifest[key]
+        (out / "run.json").write_text(json.dumps(manifest))
+        if match is not None:
+            with pytest.raises(RunFolderError, match=match):
+                Run(out, task, options, show=False)
+        else:
+            Run(out, task, options, show=False)
+
+
 def test_a_run_folder_records_its_failure_case(tiny_peg_run, tmp_path):
     """The failure case is part of a run folder's manifest: a grasp folder from before it was
     recorded ran under `slip` (the grasp's first case then) and is refused now that
     `off_centre` is; a peg folder from then resumes (its case is unchanged)."""
     assert json.loads((tiny_peg_run.path("run.json")).read_text())["failure_case"] == "miss_groove"
-    for task, refused in (("peg", False), ("grasp", True)):
-        out = tmp_path / task
-        Run(out, task, tiny_peg_run.options, show=False)
-        manifest = json.loads((out / "run.json").read_text())
-        del manifest["failure_case"]
-        (out / "run.json").write_text(json.dumps(manifest))
-        if refused:
-            with pytest.raises(RunFolderError, match="failure_case = 'slip'"):
-                Run(out, task, tiny_peg_run.options, show=False)
-        else:
-            Run(out, task, tiny_peg_run.options, show=False)
+    cases = (("peg", None), ("grasp", "failure_case = 'slip'"))
+    _resume_without("failure_case", cases, tiny_peg_run.options, tmp_path)
 
 
 def test_a_run_folder_records_how_its_recovery_acts(tiny_peg_run, tmp_path):
@@ -230,14 +237,5 @@ def test_a_run_folder_records_how_its_recovery_acts(tiny_peg_run, tmp_path):
     from before the recovery kind was recorded moved in steps and is refused now that
     unscrewing retries; peg and grasp folders from then resume (their kinds are unchanged)."""
     assert json.loads((tiny_peg_run.path("run.json")).read_text())["recovery_kind"] == "recovery"
-    for task, refused in (("peg", False), ("grasp", False), ("unscrew", True)):
-        out = tmp_path / task
-        Run(out, task, tiny_peg_run.options, show=False)
-        manifest = json.loads((out / "run.json").read_text())
-        del manifest["recovery_kind"]
-        (out / "run.json").write_text(json.dumps(manifest))
-        if refused:
-            with pytest.raises(RunFolderError, match="recovery_kind = 'recovery'"):
-                Run(out, task, tiny_peg_run.options, show=False)
-        else:
-            Run(out, task, tiny_peg_run.options, show=False)
+    cases = (("peg", None), ("grasp", None), ("unscrew", "recovery_kind = 'recovery'"))
+    _resume_without("recovery_kind", cases, tiny_peg_run.options, tmp_path)
