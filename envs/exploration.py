@@ -196,6 +196,7 @@ def confirm_by_probe(
     pending = oracle.pending_skill(index)
     shown = None
     steps = plan or []
+    rotations = explores_rotations(episode.config)
     at = next((k for k, p in enumerate(steps) if p.skill == pending), len(steps))
     while at + 1 < len(steps):
         this, after = steps[at], steps[at + 1]
@@ -209,8 +210,7 @@ def confirm_by_probe(
         if not _shows_nothing_further(graph, after.skill, steps[at + 1 :]):
             break
         # As mode discovery went on: after the explorations of this skill.
-        explore(episode, rotations=explores_rotations(episode.config))
-    rotations = explores_rotations(episode.config)
+        explore(episode, rotations=rotations)
     first, last = explore(episode, rotations=rotations, posture=posture)
     confirmed = oracle.confirm(index, episode.oracle_frames(first, last), shown)
     for key, value in confirmed.items():

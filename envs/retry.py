@@ -29,7 +29,7 @@ from manigraph.envs.episodes import Episode
 from manigraph.envs.tasks import RetryExtents
 
 _DEFAULT = RetryExtents()
-RETRY_SCALE = np.array([*_DEFAULT.displacement, _DEFAULT.yaw])
+RETRY_SCALE = _DEFAULT.pose_scale()
 RETRY_FORCE = _DEFAULT.force  # N
 RETRY_GRIP = _DEFAULT.grip  # m
 #: Height above the higher of the failed end and the skill's start at which the hand moves over.
@@ -58,17 +58,15 @@ class RetryDriver(Driver):
         self.skill_target = np.asarray(target, dtype=float).copy()
         super().__init__(episode)
         self.retry_grip = np.asarray(skill.grip, dtype=float).copy()
-        extents = episode.task.retry_extents
-        self.retry_scale = np.array([*extents.displacement, extents.yaw])
-        self.max_force, self.max_grip = extents.force, extents.grip
+        self.extents = episode.task.retry_extents
 
     def act(self, action: np.ndarray) -> np.ndarray:
         """One retry; returns its raw oracle frames (n, 64), from letting go to the hold."""
         a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
-        shift = a[:4] * self.retry_scale
+        shift = a[:4] * self.extents.pose_scale()
         delta = np.array([shift[0], shift[1], shift[2], 0.0, 0.0, shift[3]])
-        force = self.max_force * max(float(a[4]), 0.0)
-        grip = np.asarray(self.skill.grip, dtype=float) + self.max_grip * float(a[5])
+        force = self.extents.force * max(float(a[4]), 0.0)
+        grip = np.asarray(self.skill.grip, dtype=float) + self.extents.grip * float(a[5])
         ep, ctl = self.episode, self.episode.controller
         first = ep.frames
         here = ctl.pose.copy()
@@ -97,7 +95,7 @@ class RetryDriver(Driver):
             )
         )
         # What the observation reports: this retry's choice.
-        self.offset, self.force, self.grip = shift, force, float(self.max_grip * a[5])
+        self.offset, self.force, self.grip = shift, force, float(self.extents.grip * a[5])
         self.retry_grip = grip
         return ep.oracle_frames(first)
 

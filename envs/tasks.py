@@ -129,6 +129,10 @@ class RetryExtents:
     force: float = 2.0
     grip: float = 0.005
 
+    def pose_scale(self) -> np.ndarray:
+        """(4,): the start's displacement x, y, z and yaw at full action."""
+        return np.array([*self.displacement, self.yaw])
+
 
 class Task:
     """A task's scene, demonstrator and ground truth; subclasses fill them in."""

@@ -58,7 +58,7 @@ class RunOptions:
     explorations: int = 20  # nominal and as many perturbed (METHODS §5: 20 + 20)
     held_out: int = 20  # explorations per condition for mode detection
     evaluations: int = 20  # executions per condition per policy
-    timesteps: int = 30000  # training steps of a recovery in 2 mm steps (peg, unscrew)
+    timesteps: int = 30000  # training steps of a recovery in 2 mm steps (peg)
     seed: int = 0
     algo: str = "ppo"  # the recovery learner: "ppo" or "sac" (configs/rl/ALGO.toml)
     retry_timesteps: int = 1500  # training steps of a recovery by retries (grasp, unscrew)
