@@ -178,13 +178,17 @@ def mode_detection(graph: ManipulationGraph, train, train_labels, held_out):
     """Per-mode detection rates on held-out explorations (METHODS §5).
 
     A held-out exploration is expected in the mode that most training explorations of its
-    kind fell into: the same skill before it and the same ground-truth state
-    (``learn.exploration_state``: the contact at rest and the first change the exploratory
-    movements brought about); it counts as detected when the detector's verdict on it (the
-    mean of its windows) is that mode. (Naming modes by state alone counted an exploration
-    for every mode of its state that lists its skill: the grasp's two empty-hand modes, the
-    hand at the table and the hand up high, both list the reach, so that each missed the
-    explorations the other detected.) Each mode is named by the state most of its training
+    kind fell into: the same skill before it, at the same step of its execution, and the
+    same ground-truth state (``learn.exploration_state``: the contact at rest and the first
+    change the exploratory movements brought about); it counts as detected when the
+    detector's verdict on it (the mean of its windows) is that mode. (The state before the
+    first skill is explored too and counts as that skill's: the grasp's empty hand up high
+    before the reach and at the table after a reach whose thumb missed share skill and
+    contact state, and mode discovery tells them apart; keyed by skill and state alone, the
+    missed reach's held-out explorations counted as misses of the hand-up-high mode. Naming
+    modes by state alone, before, counted an exploration for every mode of its state that
+    lists its skill, so that each of those two missed the explorations the other detected.)
+    Each mode is named by the state most of its training
     explorations probed; a held-out exploration of a kind no training exploration showed is
     expected in the first mode of its state's name that lists its skill.
 
@@ -194,26 +198,31 @@ def mode_detection(graph: ManipulationGraph, train, train_labels, held_out):
     ground truth), each held-out exploration given the template of maximum posterior.
     """
     feats, skills, _, _ = held_out.per_exploration()
-    states = held_out.exploration_states()
+    states, steps = held_out.exploration_states(), held_out.plan_steps()
     train_states, train_skills = train.exploration_states(), train.per_exploration()[1]
     labels = [int(x) for x in train_labels]
-    votes: dict[tuple[int, str], Counter] = {}
-    for k, st, lab in zip(train_skills, train_states, labels, strict=True):
-        votes.setdefault((int(k), st), Counter())[lab] += 1
+    votes: dict[tuple[int, int, str], Counter] = {}
+    for k, step, st, lab in zip(
+        train_skills, train.plan_steps(), train_states, labels, strict=True
+    ):
+        votes.setdefault((int(k), int(step), st), Counter())[lab] += 1
     names = {}
     for m in range(graph.num_modes):
         members = [st for st, lab in zip(train_states, labels, strict=True) if lab == m]
         names[m] = Counter(members).most_common(1)[0][0] if members else "?"
 
-    def expected_mode(skill: int, state: str) -> int | None:
-        if (skill, state) in votes:
-            return votes[(skill, state)].most_common(1)[0][0]
+    def expected_mode(skill: int, step: int, state: str) -> int | None:
+        if (skill, step, state) in votes:
+            return votes[(skill, step, state)].most_common(1)[0][0]
         # A kind no training exploration showed: the first mode of its state that lists its
         # skill, as before (a miss when the detector says otherwise).
         named = [m["id"] for m in graph.modes if names[m["id"]] == state and skill in m["skills"]]
         return named[0] if named else None
 
-    expected = [expected_mode(int(k), st) for k, st in zip(skills, states, strict=True)]
+    expected = [
+        expected_mode(int(k), int(step), st)
+        for k, step, st in zip(skills, steps, states, strict=True)
+    ]
     templates = None
     if train.regions is not None and held_out.regions is not None:
         templates = _mode_templates(train, labels)

@@ -114,6 +114,44 @@ def test_modes_are_discovered_from_an_explorations_rest_beside_its_movements():
         ex.subset(np.arange(2 * n) < n_rest).discovery_features()
 
 
+def test_mode_detection_expects_each_step_of_an_execution_in_its_own_mode():
+    """The state before the first skill counts as that skill's: two explorations of one skill
+    in one state (the empty hand up high before the reach, at the table after a missed one)
+    that the detector tells apart are each expected where their own step's training went."""
+    import numpy as np
+
+    from manigraph.pipeline.learn import ExplorationSet
+    from manigraph.policies.evaluation import mode_detection
+
+    def explorations(executions: int) -> ExplorationSet:
+        # Per execution: step 0 and step 1 both follow skill 0 in state "a"; their one window
+        # carries the mode a detector reads (0 up high, 1 at the table).
+        n = 2 * executions
+        return ExplorationSet(
+            np.tile([[0.0], [1.0]], (executions, 1)), np.zeros(n, int), np.zeros(n, bool),
+            np.repeat(np.arange(executions), 2), np.arange(n), ["a"] * n,
+        )  # fmt: skip
+
+    class Verdict:
+        def __init__(self, mode):
+            self.mode = mode
+
+    class TwoModes:  # the detector's verdict is the window's value
+        num_modes = 2
+        modes = [
+            {"id": 0, "kind": "success", "skills": [0]},
+            {"id": 1, "kind": "success", "skills": [0]},
+        ]
+
+        def classify(self, feature):
+            return Verdict(int(feature[0]))
+
+    train, held = explorations(3), explorations(2)
+    np.testing.assert_array_equal(held.plan_steps(), [0, 1, 0, 1])
+    rows = mode_detection(TwoModes(), train, [0, 1, 0, 1, 0, 1], held)
+    assert [(r["detection_rate"], r["explorations"]) for r in rows] == [(1.0, 2), (1.0, 2)]
+
+
 def test_exploration_state_names_the_contact_at_rest_and_what_the_movements_reached():
     from manigraph.pipeline.learn import EXPLORATION_HOLD, exploration_state
 

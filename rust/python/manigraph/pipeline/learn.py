@@ -6,6 +6,7 @@ learning step reads it.
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
@@ -173,6 +174,18 @@ class ExplorationSet:
     def exploration_states(self) -> list[str]:
         """The ground-truth state of each exploration, in ``per_exploration`` order."""
         return [self.state[int(w[0])] for w in self._windows()[1]]
+
+    def plan_steps(self) -> np.ndarray:
+        """(explorations,) which of its execution's explorations each one is (0 for the
+        first), in ``per_exploration`` order: one per step of the replayed plan, in order."""
+        windows = self._windows()[1]
+        execution = [int(self.execution[w[0]]) for w in windows]
+        seen: Counter = Counter()
+        out = np.empty(len(windows), dtype=int)
+        for i, e in enumerate(execution):
+            out[i] = seen[e]
+            seen[e] += 1
+        return out
 
     def exploration_regions(self) -> np.ndarray:
         """(explorations, 15) region activations, in ``per_exploration`` order."""
