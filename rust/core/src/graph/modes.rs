@@ -212,6 +212,60 @@ fn set_isolated_apart(
     Ok((next, labels, inner.eigenvalues))
 }
 
+/// The mode of `labels` holding most of `skill`'s nominal explorations (ties to the lower id).
+fn most_nominal(
+    k: usize,
+    labels: &[usize],
+    explorations: &[Exploration],
+    skill: usize,
+) -> Option<usize> {
+    let mut nominal = vec![0usize; k];
+    for (e, &l) in explorations.iter().zip(labels) {
+        if e.skill == skill && e.nominal {
+            nominal[l] += 1;
+        }
+    }
+    (0..k)
+        .filter(|&m| nominal[m] > 0)
+        .max_by(|&a, &b| nominal[a].cmp(&nominal[b]).then(b.cmp(&a)))
+}
+
+/// A cluster made only of one skill's nominal explorations is a variant of that skill's
+/// success, not a failure: the demonstrated world is where the skill succeeds. With few
+/// explorations the eigengap can split a success state (a grasp run of 6 nominal pinches: 4
+/// and 2), and the smaller part, labelled a failure mode, had the oracle call held-out nominal
+/// pinches and placements failed (14 false negatives of 80). Such clusters are merged into the
+/// skill's success mode, and the modes renumbered in order. Returns the number of modes and
+/// the labels.
+fn merge_nominal_splits(
+    k: usize,
+    mut labels: Vec<usize>,
+    explorations: &[Exploration],
+    n_skills: usize,
+) -> (usize, Vec<usize>) {
+    let success: Vec<Option<usize>> = (0..n_skills)
+        .map(|s| most_nominal(k, &labels, explorations, s))
+        .collect();
+    let mut target: Vec<usize> = (0..k).collect();
+    for (m, t) in target.iter_mut().enumerate() {
+        let mut members = explorations.iter().zip(&labels).filter(|(_, l)| **l == m);
+        let Some((first, _)) = members.next() else {
+            continue;
+        };
+        let skill = first.skill;
+        let only_nominal = first.nominal && members.all(|(e, _)| e.nominal && e.skill == skill);
+        if let Some(s) = success[skill].filter(|&s| only_nominal && s != m) {
+            *t = s;
+        }
+    }
+    let kept: Vec<usize> = (0..k).filter(|&m| target[m] == m).collect();
+    let renumber = |m: usize| kept.binary_search(&target[m]).expect("a kept mode");
+    for l in labels.iter_mut() {
+        *l = renumber(*l);
+    }
+    (kept.len(), labels)
+}
+
 /// Clusters exploration features (row-major `n x dim`) into modes and labels them success or
 /// failure from the skills' nominal executions. Explorations isolated from all others become
 /// modes of their own, apart from the eigengap's count (see `set_isolated_apart`).
@@ -255,18 +309,11 @@ pub fn discover_modes(
             (c.n_clusters, c.labels, c.eigenvalues)
         }
     };
+    let (k, labels) = merge_nominal_splits(k, labels, explorations, n_skills);
     let mut success_mode = vec![None; n_skills];
     let mut failure_modes = vec![Vec::new(); n_skills];
     for (skill, success) in success_mode.iter_mut().enumerate() {
-        let mut nominal = vec![0usize; k];
-        for (e, &l) in explorations.iter().zip(&labels) {
-            if e.skill == skill && e.nominal {
-                nominal[l] += 1;
-            }
-        }
-        *success = (0..k)
-            .filter(|&m| nominal[m] > 0)
-            .max_by(|&a, &b| nominal[a].cmp(&nominal[b]).then(b.cmp(&a)));
+        *success = most_nominal(k, &labels, explorations, skill);
     }
     for (skill, failures) in failure_modes.iter_mut().enumerate() {
         let mut reached: Vec<usize> = explorations
@@ -663,6 +710,38 @@ mod tests {
         // Without isolated explorations nothing is set apart.
         let set = discover_modes(&f[..3 * 48], 3, &ex[..48], 1, &ModeOptions::default()).unwrap();
         assert_eq!(set.modes.len(), 4);
+    }
+
+    /// A cluster of only one skill's nominal explorations joins that skill's success mode;
+    /// one that also holds a perturbed execution, or another skill, stays a mode of its own.
+    #[test]
+    fn a_split_of_nominal_explorations_joins_the_success_mode() {
+        let e = |skill, nominal| Exploration { skill, nominal };
+        // Modes 0-4: skill 0's success, the rest of its nominal explorations, skill 0
+        // perturbed, skill 1's success, skill 1 nominal beside a perturbed one.
+        #[rustfmt::skip]
+        let ex = [
+            e(0, true), e(0, true), e(0, true),
+            e(0, true), e(0, true),
+            e(0, false), e(0, false),
+            e(1, true), e(1, true),
+            e(1, true), e(1, false),
+        ];
+        let labels = vec![0, 0, 0, 1, 1, 2, 2, 3, 3, 4, 4];
+        let (k, merged) = merge_nominal_splits(5, labels, &ex, 2);
+        assert_eq!(k, 4);
+        assert_eq!(merged, vec![0, 0, 0, 0, 0, 1, 1, 2, 2, 3, 3]);
+        // Nothing to merge: the labels are kept as they are.
+        let labels = vec![0, 0, 0, 1, 1, 2, 2, 3, 3, 4, 4];
+        let ex2: Vec<Exploration> = ex
+            .iter()
+            .enumerate()
+            .map(|(i, x)| e(x.skill, x.nominal && i != 4))
+            .collect();
+        assert_eq!(
+            merge_nominal_splits(5, labels.clone(), &ex2, 2),
+            (5, labels)
+        );
     }
 
     #[test]
