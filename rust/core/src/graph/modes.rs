@@ -233,10 +233,11 @@ fn most_nominal(
 /// A cluster made only of one skill's nominal explorations is a variant of that skill's
 /// success, not a failure: the demonstrated world is where the skill succeeds. With few
 /// explorations the eigengap can split a success state (a grasp run of 6 nominal pinches: 4
-/// and 2), and the smaller part, labelled a failure mode, had the oracle call held-out nominal
-/// pinches and placements failed (14 false negatives of 80). Such clusters are merged into the
-/// skill's success mode, and the modes renumbered in order. Returns the number of modes and
-/// the labels.
+/// and 2, and the placed cylinder alike), and the smaller parts, labelled failure modes, had
+/// the oracle judge 6 of 10 held-out nominal executions failed. Such clusters are merged into
+/// the skill's success mode (itself never merged: it holds that skill's nominal explorations,
+/// so it is no other skill's nominal-only cluster), and the modes renumbered in order.
+/// Returns the number of modes and the labels.
 fn merge_nominal_splits(
     k: usize,
     mut labels: Vec<usize>,
