@@ -13,9 +13,9 @@ retry from, as the signals of the failure tell it.
 
 Action (``ACTION_DIM`` = 6, each in [-1, 1]): the start's displacement x, y, z and its yaw,
 extra desired force along -z (none at or below 0) and the grip's change (more closing at 1,
-less at -1), each scaled by the task's :class:`~manigraph.envs.tasks.RetryExtents` (by default
-``RETRY_SCALE``: 30, 30, 10 mm and 0.3 rad, ``RETRY_FORCE`` N, ``RETRY_GRIP`` m; unscrewing's
-are narrower: its blade has 0.3 mm across the slot). One step is one retry:
+less at -1), each scaled by the task's :class:`~manigraph.envs.tasks.RetryExtents` (by
+default 30, 30, 10 mm and 0.3 rad, 2 N and 5 mm; unscrewing's are narrower: its blade has
+0.3 mm across the slot). One step is one retry:
 ``RETRY_ATTEMPTS`` (``envs.registration``) of them at most per episode.
 """
 
@@ -26,12 +26,7 @@ import numpy as np
 from manigraph.envs.control import Motion
 from manigraph.envs.driver import Driver
 from manigraph.envs.episodes import Episode
-from manigraph.envs.tasks import RetryExtents
 
-_DEFAULT = RetryExtents()
-RETRY_SCALE = _DEFAULT.pose_scale()
-RETRY_FORCE = _DEFAULT.force  # N
-RETRY_GRIP = _DEFAULT.grip  # m
 #: Height above the higher of the failed end and the skill's start at which the hand moves over.
 CLEARANCE = 0.005  # m
 #: How far (m) the fingers a skill closes open beyond its starting grip to let go: an

@@ -188,9 +188,9 @@ def mode_detection(graph: ManipulationGraph, train, train_labels, held_out):
     missed reach's held-out explorations counted as misses of the hand-up-high mode. Naming
     modes by state alone, before, counted an exploration for every mode of its state that
     lists its skill, so that each of those two missed the explorations the other detected.)
-    Each mode is named by the state most of its training
-    explorations probed; a held-out exploration of a kind no training exploration showed is
-    expected in the first mode of its state's name that lists its skill.
+    Each mode is named by the state most of its training explorations probed; a held-out
+    exploration of a kind no training exploration showed is expected in the first mode of its
+    state's name that lists its skill.
 
     Beside the spectral detector, the contact-state templates of 002
     (``template_detection_rate``): templates learned by counting the 15-region level

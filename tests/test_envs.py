@@ -259,11 +259,10 @@ def test_a_retry_keeps_a_held_tool_in_the_hand_and_reports_its_choice():
     along, so a retry moves it, held, over the displaced start. The observation reports the
     retry's displacement (per cm), force (per 5 N) and grip change (per 2 mm); an action of
     the wrong shape or outside the space is refused, as in the other kinds."""
-    from manigraph.envs.retry import RETRY_FORCE, RETRY_GRIP, RETRY_SCALE
-
     env = gym.make("manigraph/PegInHoleRetry-v0")
     env.reset(seed=0)
     ep = env.unwrapped.episode
+    extents = ep.task.retry_extents
     grip = ep.controller.fingers.copy()
     action = np.array([0.1, 0.2, 0.0, 0.0, 0.5, -0.4], np.float32)
     obs, *_ = env.step(action)
@@ -271,9 +270,9 @@ def test_a_retry_keeps_a_held_tool_in_the_hand_and_reports_its_choice():
     assert "retry_let_go" in names and names.index("retry_let_go") < names.index("retry_lower")
     let_go = ep.motions[names.index("retry_let_go")][1]
     assert np.allclose(ep._rows["actions"][let_go + 1][6:], grip)  # the peg stays held
-    assert np.allclose(obs[:3], RETRY_SCALE[:3] * action[:3] / 0.01, atol=1e-5)
-    assert np.isclose(obs[4], RETRY_FORCE * 0.5 / 5.0) and np.isclose(
-        obs[5], -0.4 * RETRY_GRIP / 0.002
+    assert np.allclose(obs[:3], extents.pose_scale()[:3] * action[:3] / 0.01, atol=1e-5)
+    assert np.isclose(obs[4], extents.force * 0.5 / 5.0) and np.isclose(
+        obs[5], -0.4 * extents.grip / 0.002
     )
     for bad in (np.zeros(5, np.float32), np.full(6, np.nan, np.float32), np.full(6, 2, np.float32)):
         with pytest.raises(ActionError):

@@ -133,15 +133,14 @@ def test_a_retry_policy_takes_over_where_the_pinch_failed_and_the_task_goes_on()
     times and so does the task."""
     from manigraph.envs.oracle_env import load_task_graph
     from manigraph.envs.registration import RETRY_ATTEMPTS
-    from manigraph.envs.retry import RETRY_SCALE
-    from manigraph.envs.tasks import TaskConfig
+    from manigraph.envs.tasks import TaskConfig, make_task
     from manigraph.skills import replay_plan
 
     cfg = TaskConfig("grasp")
     graph = load_task_graph(cfg, None)
     plan = replay_plan(graph.skill_graph)
     perturbation = failures.failure_case(cfg, "off_centre").draw(np.random.default_rng(0))
-    along = perturbation.object_offset[0] / RETRY_SCALE[0]
+    along = perturbation.object_offset[0] / make_task(cfg).retry_extents.displacement[0]
     for shift, recovered in ((along, True), (0.0, False)):
         action = np.array([shift, 0, 0, 0, 0, 0], np.float32)
         ep = Episode(cfg, perturbation, seed=6)

@@ -123,8 +123,8 @@ impl PyOracle {
     /// Judges the exploration frames `(T, FRAME_DIM)` that `env` ran after a step whose
     /// `verify` was set (config `verify=True`): the success is paid only when the exploration
     /// shows the success mode of `shown` (default: the pending skill; or a skill the graph
-    /// leads to from it, the skills up to it run before exploring). Returns the keys of `step`, for that one environment (arrays of
-    /// length 1).
+    /// leads to from it, the skills up to it run before exploring). Returns the keys of
+    /// `step`, for that one environment (arrays of length 1).
     #[pyo3(signature = (env, frames, shown=None))]
     fn confirm<'py>(
         &mut self,
