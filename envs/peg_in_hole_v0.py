@@ -44,10 +44,10 @@ class PegInHoleEnv(OracleEnv):
 
     ## Starting State
     ``kind="recovery"`` and ``"retry"``: the skill graph is replayed with the oracle as goal
-    detector (two retries with +1 N) under a perturbation of the failure case (``failure_case``)
-    until a skill's goal is not detected; the episode starts there (``info["failure_start"]``
-    says whether a failure was reached within 5 draws). ``kind="task"``: the hand at its start
-    pose, the world nominal or perturbed (half each).
+    detector (no +1 N retries, as in evaluation) under a perturbation of the failure case
+    (``failure_case``) until a skill's goal is not detected; the episode starts there
+    (``info["failure_start"]`` says whether a failure was reached within 5 draws).
+    ``kind="task"``: the hand at its start pose, the world nominal or perturbed (half each).
 
     ## Episode End
     Terminated when the oracle sees the start skill's success mode (recovery; confirmed by

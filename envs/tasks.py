@@ -219,6 +219,10 @@ class GraspTask(Task):
     #: Pad normal force (N, all three fingers) above which the cylinder counts as squeezed
     #: (ground truth; the pinch presses ~8 N, the squeeze ~12 N).
     SQUEEZED_FORCE = 10.0
+    #: How far (m) the thumb closes past touching the cylinder before the others close (~0.6 N).
+    #: Pressed 1.5 mm, seed 1's reach no longer split between two modes, but the thumb on an
+    #: off-centre cylinder's edge showed the reach failed: a failure no retry of it recovered.
+    THUMB_PRESS = 0.0006
 
     def scene(self, perturbation: Perturbation = NOMINAL) -> Scene:
         return scenes.grasp_scene(
@@ -243,7 +247,7 @@ class GraspTask(Task):
         grasp = _pose(cx + self._jitter(rng, 0.002), cy, z)
         touch = scenes.cylinder_touch()
         fopen = scene.grip
-        thumb = np.array([touch[0] + 0.0006, fopen[1], fopen[2]])
+        thumb = np.array([touch[0] + self.THUMB_PRESS, fopen[1], fopen[2]])
         pinch = touch + np.array([6.0, 3.0, 3.0]) / FINGER_KP
         squeeze = pinch + self.SQUEEZE / FINGER_KP
         lift = grasp + _pose(0, 0, self.LIFT + self._jitter(rng, 0.01))
@@ -302,6 +306,9 @@ class UnscrewTask(Task):
     #: by 0.05 rad, where the grasp's extents (30 mm, 0.3 rad) would put a random retry;
     #: along the slot the head is 10 mm long. A held tool opened 5 mm would drop: 1 mm of grip.
     retry_extents = RetryExtents(displacement=(0.012, 0.001, 0.003), yaw=0.03, grip=0.001)
+    #: A retried landing reads, on its way down, like the turn's success: skipping ahead, the
+    #: probe then left the turn out and its insert started with the blade across the slot.
+    recovery_skips_ahead = False
 
     def scene(self, perturbation: Perturbation = NOMINAL) -> Scene:
         return scenes.unscrew_scene(

@@ -254,6 +254,33 @@ def test_a_corrective_retry_displaced_along_the_pinch_recovers_an_off_centre_pin
     env.close()
 
 
+def test_an_unscrew_retry_by_the_screws_offset_is_probed_from_the_turn_on():
+    """The blade landed beside the head; a retry displaced by the screw's offset (ground
+    truth, test harness only) lands it across the slot. Its probe runs the turn, then the
+    insert: it may not skip the turn (a landing passes through states that read like the
+    turn's success), and it is confirmed with the blade in the slot. The failure start is the
+    one the learned recovery meets in evaluation: the first skill run once, no +1 N retries."""
+    env = gym.make("manigraph/UnscrewRetry-v0")
+    u = env.unwrapped
+    first, turn, insert = (p.skill for p in u.plan[:3])
+    for seed in (1000, 1003):
+        _, info = env.reset(seed=seed)
+        ep = u.episode
+        assert info["failure_start"] and info["skill"] == first
+        assert [name for name, _ in ep.motions].count(f"skill_{first}") == 1
+        action = np.zeros(6, np.float32)
+        action[0] = ep.perturbation.object_offset[0] / ep.task.retry_extents.displacement[0]
+        _, _, terminated, _, info = env.step(action)
+        names = [name for name, _ in ep.motions]
+        probe = [name for name in names if name.startswith("confirm_")]
+        assert probe[:2] == [f"confirm_{turn}", f"confirm_{insert}"], f"seed {seed}: {probe}"
+        assert terminated and info["oracle_success"], f"seed {seed}"
+        k = names.index(f"confirm_{insert}")
+        inserting = ep.contact_states(ep.motions[k][1], ep.motions[k + 1][1])
+        assert inserting[-1]["insertion"], f"seed {seed}"  # the blade in the slot
+    env.close()
+
+
 def test_a_retry_keeps_a_held_tool_in_the_hand_and_reports_its_choice():
     """Only the fingers the failed skill closes let go: the peg's skills hold the peg all
     along, so a retry moves it, held, over the displaced start. The observation reports the

@@ -159,11 +159,10 @@ def test_a_retry_lands_the_blade_again_along_the_slot_and_the_screw_comes_loose(
     """Unscrewing recovers by retries too: with the screw off along its slot, the blade lands
     beside the head and the oracle sees the first skill fail. A retry displaced by the screw's
     offset (ground truth, test harness only) lands it on the head, is confirmed, and the rest of
-    the graph turns the screw loose; displaced 3 mm further the blade sits off the slot's
-    middle, the twist fails and the oracle sees it. The probe of a landing runs the turn and the
-    insert (the turn's success is also how an insert fails): 4.6 mm further it is not
-    confirmed; 3 mm further the insert's success still shows, where the twist then fails (the
-    oracle's limit: along the slot, only the twist tells where the blade sits)."""
+    the graph turns the screw loose. The probe of a landing runs the turn and the insert (the
+    turn's success is also how an insert fails): 3 mm further it is not confirmed; 2 mm
+    further the insert's success still shows, where the twist then fails and the oracle sees
+    it (its limit: along the slot, only the twist tells where the blade sits)."""
     from manigraph.envs.oracle_env import load_task_graph
     from manigraph.envs.tasks import TaskConfig, make_task
     from manigraph.skills import replay_plan
@@ -176,8 +175,8 @@ def test_a_retry_lands_the_blade_again_along_the_slot_and_the_screw_comes_loose(
     offset = perturbation.object_offset[0]
     for shift, confirmed, recovered in (
         (offset, True, True),
-        (offset + 0.003, True, False),
-        (offset + 0.0046, False, False),
+        (offset + 0.002, True, False),
+        (offset + 0.003, False, False),
     ):
         action = np.array([shift / along_slot, 0, 0, 0, 0, 0], np.float32)
         ep = Episode(cfg, perturbation, seed=6)
