@@ -46,11 +46,6 @@ KINDS = ("task", "recovery", "retry")
 RECOVERY_KINDS = ("recovery", "retry")
 #: Tries to draw a perturbation that makes the replay fail before giving up on a failure start.
 FAILURE_TRIES = 5
-#: Retries (+1 N each) of the replay that leads to a failure start: none, as in evaluation,
-#: where the learned recovery takes over at the first goal not seen. With two, unscrewing's
-#: starts had the blade pressed against the head's side until the tool stayed turned in the
-#: grasp (its tip 1.7-3 mm back once lifted), which no evaluation start had.
-START_RETRIES = 0
 #: Reward weights of the recovery kind that differ from the oracle's defaults.
 RECOVERY_WEIGHTS = {"failure": 0.0, "novel": 0.0}
 #: Actions may stray this far outside [-1, 1] (float32 rounding) before they are refused.
@@ -156,11 +151,13 @@ class OracleEnv(gym.Env):
         else:
             for _ in range(FAILURE_TRIES):
                 ep = Episode(self.config, self.case.draw(rng), int(rng.integers(2**31)))
-                # The graph runs with goal detection until a goal is not seen.
+                # The graph runs with goal detection until a goal is not seen, without the +1 N
+                # retries: in evaluation the learned recovery takes over there. (With two,
+                # unscrewing's starts had the blade pressed against the head's side until the
+                # tool stayed turned in the grasp, its tip 1.7-3 mm back once lifted.)
                 replay = GraphReplay(
                     self.plan,
                     self.graph,
-                    max_retries=START_RETRIES,
                     stop_at_failure=True,
                     judge=task_judge(self.config),
                 )
