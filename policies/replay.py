@@ -184,6 +184,9 @@ class SkillRun:
     goal_detected: bool  # the oracle saw its success (acted on only with goal detection)
     attempts: int
     recovered: bool = False
+    # The oracle's last verdict on the skill matched no mode (after a recovery, no failure to
+    # recover from).
+    novel: bool = False
     # Where the skill started (controller pose and finger targets) and the pose it aimed at: a
     # corrective retry runs it again from there, displaced.
     start_pose: np.ndarray | None = None
@@ -211,7 +214,9 @@ class GraphReplay:
     skills run open loop. ``goal_detectors`` (skill -> :class:`manigraph.goals.GoalDetector`)
     checks those skills' goals by their tactile goal detectors instead, as 001 does: the skill
     ends as soon as its detector fires in that part of the motion. ``recovery``: a
-    policy that takes over, for at most ``recovery_steps`` steps, where a goal was not detected.
+    policy that takes over, for at most ``recovery_steps`` steps, where a goal was not detected
+    (after a confirmed recovery only where the oracle's verdict is one of the graph's modes: a
+    state none explains, the object held anew, is no failure the policy learned from).
     ``stop_at_failure`` ends the replay at the first undetected goal (a recovery environment
     starts there). ``after_skill`` runs after each skill (the explorations of mode discovery).
 
@@ -272,7 +277,7 @@ class GraphReplay:
             force = np.zeros(3)
             while True:
                 attempts += 1
-                reached = self._run_motion(episode, watch, ps, target, force)
+                reached, novel = self._run_motion(episode, watch, ps, target, force)
                 if reached or not self.goal_detection or attempts > self.max_retries:
                     break
                 force = force + np.array([0.0, 0.0, -RETRY_FORCE])
@@ -282,6 +287,7 @@ class GraphReplay:
                 episode.frames,
                 reached,
                 attempts,
+                novel=novel,
                 start_pose=start_pose,
                 start_grip=start_grip,
                 target=target,
@@ -292,7 +298,13 @@ class GraphReplay:
                 if self.stop_at_failure:
                     result.runs.append(run)
                     break
-                if self.recovery is not None:
+                # After a confirmed recovery a state no mode explains is no failure to recover
+                # from: the recovery left the object held anew, which the graph's later modes
+                # never saw (after a recovered landing the twists read novel while the screw
+                # turned, and a corrective retry of a twist lifted the blade out of the slot).
+                # Before one, it is where the replay went wrong, as where training starts.
+                after_recovery = any(r.recovered for r in result.runs)
+                if self.recovery is not None and not (novel and after_recovery):
                     run.recovered, reached = recover(
                         episode, watch, run, self.recovery, self.recovery_steps, self.plan
                     )
@@ -331,21 +343,24 @@ class GraphReplay:
         mode = self.graph.success_mode(run.skill)
         return mode is not None and all(self.graph.success_mode(b) != mode for b in before)
 
-    def _explore_and_judge(self, episode, watch, ps) -> bool:
-        """Explores after the skill and judges the exploration against its modes."""
+    def _explore_and_judge(self, episode, watch, ps) -> tuple[bool, bool]:
+        """Explores after the skill and judges the exploration against its modes; returns
+        whether it shows the skill's success and whether it matches no mode."""
         from manigraph.pipeline.learn import MODE_STRIDE, MODE_WINDOW
 
         first, last = explore(episode, rotations=explores_rotations(episode.config))
         frames = episode.oracle_frames(first, last)
         x = window_features(frames, MODE_WINDOW, MODE_STRIDE).mean(axis=0)
-        success, failure, _ = self.graph.judge(ps.skill, x)
+        success, failure, verdict = self.graph.judge(ps.skill, x)
         if success:
             watch.goal_held = ps.skill == watch.goal_skill
         elif failure or ps.skill == watch.goal_skill:
             watch.goal_held = False
-        return bool(success)
+        return bool(success), bool(verdict.novel)
 
-    def _run_motion(self, episode, watch, ps, target, force) -> bool:
+    def _run_motion(self, episode, watch, ps, target, force) -> tuple[bool, bool]:
+        """Runs the skill's motion; returns whether its goal was seen and whether the
+        oracle's last verdict on it matched no mode (novel)."""
         # Watched by the oracle, the target is held a moment, so that the oracle's window can
         # fill with the state the skill ended in; open loop too, which only does not act on
         # the verdict (the task's verdict needs every skill's: without the hold the peg's
@@ -358,7 +373,7 @@ class GraphReplay:
         motion = Motion(f"skill_{ps.skill}", target, ps.duration, ps.grip, force, hold=hold)
         if watch is None:
             episode.run(motion)
-            return False
+            return False, False
         if by_exploration:
             # The whole motion, unwatched: no window verdict counts, the exploration judges.
             episode.run(motion)
@@ -382,6 +397,7 @@ class GraphReplay:
             return False
 
         fired = episode.run(motion, goal)
+        novel = watch.mode < 0  # the window, full after the hold, matched no mode
         if stream is not None:
-            return fired
-        return watch.reached  # the oracle's verdict, acted on only with goal detection
+            return fired, novel
+        return watch.reached, novel  # the oracle's verdict, acted on only with goal detection

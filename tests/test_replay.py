@@ -191,6 +191,39 @@ def test_a_retry_lands_the_blade_again_along_the_slot_and_the_screw_comes_loose(
         assert result.success is recovered and result.oracle_goal is recovered
 
 
+def test_after_a_recovery_a_state_no_mode_explains_is_left_to_the_graph():
+    """A corrective retry lands the blade in the slot and is confirmed; the twists after it,
+    the tool held anew, read novel (no mode of the graph) while the screw turns. They are no
+    failure the policy learned to recover from: it is not asked again, and the graph turns the
+    screw loose. (Asked, it retried the twists: each lifted the blade out of the slot.)"""
+    from manigraph.envs.oracle_env import load_task_graph
+    from manigraph.envs.tasks import Perturbation, TaskConfig, make_task
+    from manigraph.skills import replay_plan
+
+    cfg = TaskConfig("unscrew")
+    graph = load_task_graph(cfg, None)
+    plan = replay_plan(graph.skill_graph)
+    offset = 0.00795  # one of the evaluation's failure starts, the screw far along its slot
+    retry = np.zeros(6, np.float32)
+    retry[0] = (offset + 0.00005) / make_task(cfg).retry_extents.displacement[0]
+    asked = []
+
+    def policy(obs):
+        asked.append(int(np.argmax(obs[-graph.skill_graph.num_skills :])))
+        return retry
+
+    ep = Episode(cfg, Perturbation(object_offset=(offset, 0.0)), seed=1318714985)
+    try:
+        result, _ = replay.GraphReplay(plan, graph, recovery=policy, judge="exploration").run(ep)
+    finally:
+        ep.close()
+    assert result.runs[0].recovered and asked == [plan[0].skill]
+    later = result.runs[1:]
+    assert any(r.novel and not r.goal_detected for r in later)
+    assert not any(r.recovered for r in later)
+    assert result.success
+
+
 def test_a_recovery_supersedes_earlier_verdicts_only_in_a_state_of_progress():
     """A confirmed recovery into a success mode that no earlier skill ends in (the lift's:
     the cylinder up in the hand) shows that the skills before it did their part; one into a
