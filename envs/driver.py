@@ -12,8 +12,9 @@ within 20 mm). One step runs ``FRAMES_PER_STEP`` frames (50 ms).
 
 Observation (``obs_dim(n_skills, n_modes)`` values, each clipped to [-10, 10]):
 ``[0:4]`` commanded displacement from the start (x, y, z per cm, yaw per 0.1 rad), ``[4]`` the
-desired force (per 5 N), ``[5]`` the grip change (per 2 mm), ``[6:9]`` wrist force (per 10 N),
-``[9:12]`` wrist torque (per N m), ``[12:18]`` per finger the mean and peak electrode response
+desired force (per 5 N), ``[5]`` the grip change (per 2 mm), ``[6:9]`` wrist force and
+``[9:12]`` wrist torque (per the task's ``wrist_units``: 10 N and 1 N m, for unscrewing 0.25 N
+and 0.025 N m), ``[12:18]`` per finger the mean and peak electrode response
 relative to the start of the episode (per 100 counts), then the oracle's belief over modes
 (``n_modes``) and its current skill, one-hot (``n_skills``).
 """
@@ -51,6 +52,7 @@ class Driver:
         self.scale = ACTION_SCALE.copy()
         self.scale[5] = episode.task.recovery_grip_step
         self.grip_range = episode.task.recovery_grip_range
+        self.wrist_units = np.repeat(np.asarray(episode.task.wrist_units, dtype=float), 3)
         self.begin()
 
     def begin(self) -> None:
@@ -109,8 +111,7 @@ class Driver:
                 self.offset[:3] / 0.01,
                 self.offset[3:] / 0.1,
                 [self.force / 5.0, self.grip / 0.002],
-                ft[:3] / 10.0,
-                ft[3:],
+                ft / self.wrist_units,
                 (desc - self.baseline) / 100.0,
                 belief,
                 skill_onehot,

@@ -152,6 +152,10 @@ class Task:
     recovery_kind: str = "recovery"
     #: How far a corrective retry goes at full action (``recovery_kind = "retry"``).
     retry_extents: RetryExtents = RetryExtents()
+    #: The units (N, N m) in which a recovery policy observes the wrist's force and torque
+    #: (``envs.driver``): about the spread of the contacts a recovery starts from, so that a
+    #: policy network's inputs are of order one.
+    wrist_units: tuple[float, float] = (10.0, 1.0)
 
     def __init__(self, config: TaskConfig) -> None:
         self.config = config
@@ -304,11 +308,18 @@ class UnscrewTask(Task):
     recovery_kind = "retry"
     #: The blade (0.6 mm) has 0.3 mm either way across the 1.2 mm slot and misses it turned
     #: by 0.05 rad, where the grasp's extents (30 mm, 0.3 rad) would put a random retry;
-    #: along the slot the head is 10 mm long. A held tool opened 5 mm would drop: 1 mm of grip.
-    retry_extents = RetryExtents(displacement=(0.012, 0.001, 0.003), yaw=0.03, grip=0.001)
+    #: along the slot the head is 10 mm long. So only along the slot does a retry go far; the
+    #: rest stays within what the slot forgives (with 1 mm across, 3 mm up or down, 0.03 rad
+    #: and 1 mm of grip most exploring retries missed whatever they did along it: 12-22% of
+    #: PPO's training episodes were confirmed, with these 50-56%).
+    retry_extents = RetryExtents(displacement=(0.012, 0.0002, 0.001), yaw=0.02, grip=0.0005)
     #: A retried landing reads, on its way down, like the turn's success: skipping ahead, the
     #: probe then left the turn out and its insert started with the blade across the slot.
     recovery_skips_ahead = False
+    #: The blade beside the head pushes on it with 0.2 +- 0.2 N and 0.02 +- 0.02 N m (40 failure
+    #: starts); those tell how far off the screw is (a linear fit: 0.28 mm rms), but per 10 N and
+    #: per N m they were inputs of 0.02 to the policy network.
+    wrist_units = (0.25, 0.025)
 
     def scene(self, perturbation: Perturbation = NOMINAL) -> Scene:
         return scenes.unscrew_scene(

@@ -22,15 +22,15 @@ class UnscrewEnv(OracleEnv):
     in [0, 10] N) and the fingers close or open by up to 0.5 mm (within 5 mm of the skill's
     grip). ``kind="retry"`` (``manigraph/<Task>Retry-v0``): one step is a corrective retry of
     the failed skill (``manigraph.envs.retry``): the hand, the screwdriver held, moves over the
-    skill's start displaced by up to 12 mm in x (along the slot), 1 mm in y, 3 mm in z and
-    0.03 rad in yaw (the blade has 0.3 mm across the slot; ``UnscrewTask.retry_extents``), and
-    runs the skill again with up to 2 N more force and 1 mm more or less grip. An action
+    skill's start displaced by up to 12 mm in x (along the slot), 0.2 mm in y, 1 mm in z and
+    0.02 rad in yaw (the blade has 0.3 mm across the slot; ``UnscrewTask.retry_extents``), and
+    runs the skill again with up to 2 N more force and 0.5 mm more or less grip. An action
     outside the space raises :class:`~manigraph.envs.ActionError`.
 
     ## Observation Space
     ``Box(-10, 10, (18 + n_modes + n_skills,), float32)``: commanded displacement (x, y, z per
     cm, yaw per 0.1 rad), desired force (per 5 N), grip change (per 2 mm), wrist force (per
-    10 N) and torque (per N m), per finger the mean and peak electrode change (per 100
+    0.25 N) and torque (per 0.025 N m: ``UnscrewTask.wrist_units``), per finger the mean and peak electrode change (per 100
     counts), then the oracle's belief over the graph's modes and its current skill, one-hot
     (for a retry: its displacement, force and grip change, and the signals at its end).
     ``n_modes`` and ``n_skills`` come from the graph file.
@@ -67,6 +67,9 @@ class UnscrewEnv(OracleEnv):
       with unscrewing's narrower extents; the learned recovery of ``manigraph run unscrew`` acts
       on it. Nominal worlds (``kind="task"``) place the screw within +-1 mm along its slot.
       Failure starts without +1 N retries (all tasks); a recovery may not skip ahead here.
+      The wrist observed per 0.25 N and 0.025 N m (was 10 N, 1 N m); a retry's extents other
+      than along the slot within the slot's play (were 1 mm across, 3 mm in z, 0.03 rad, 1 mm
+      of grip).
     """
 
     def __init__(

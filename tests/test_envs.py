@@ -7,6 +7,7 @@ import pytest
 import manigraph.envs
 from manigraph import GraphFileError
 from manigraph.envs import ENV_IDS, ActionError, OracleVecEnv
+from manigraph.envs.driver import FRAMES_PER_STEP
 from manigraph.envs.tasks import TaskConfigError
 
 
@@ -264,10 +265,15 @@ def test_an_unscrew_retry_by_the_screws_offset_is_probed_from_the_turn_on():
     u = env.unwrapped
     first, turn, insert = (p.skill for p in u.plan[:3])
     for seed in (1000, 1003):
-        _, info = env.reset(seed=seed)
+        obs, info = env.reset(seed=seed)
         ep = u.episode
         assert info["failure_start"] and info["skill"] == first
         assert [name for name, _ in ep.motions].count(f"skill_{first}") == 1
+        # The wrist in the task's units: the blade's push on the head's side, inputs of order
+        # one (per 10 N and N m they were ~0.02).
+        units = np.repeat(ep.task.wrist_units, 3)
+        wrist = ep.oracle_frames(ep.frames - FRAMES_PER_STEP)[:, :6].mean(axis=0) / units
+        assert np.allclose(obs[6:12], wrist, atol=1e-5) and np.abs(wrist).max() > 0.3
         action = np.zeros(6, np.float32)
         action[0] = ep.perturbation.object_offset[0] / ep.task.retry_extents.displacement[0]
         _, _, terminated, _, info = env.step(action)
