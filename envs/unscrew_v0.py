@@ -30,9 +30,10 @@ class UnscrewEnv(OracleEnv):
     ## Observation Space
     ``Box(-10, 10, (18 + n_modes + n_skills,), float32)``: commanded displacement (x, y, z per
     cm, yaw per 0.1 rad), desired force (per 5 N), grip change (per 2 mm), wrist force (per
-    0.25 N) and torque (per 0.025 N m: ``UnscrewTask.wrist_units``), per finger the mean and peak electrode change (per 100
-    counts), then the oracle's belief over the graph's modes and its current skill, one-hot
-    (for a retry: its displacement, force and grip change, and the signals at its end).
+    0.25 N) and torque (per 0.025 N m: ``UnscrewTask.wrist_units``), per finger the mean and
+    peak electrode change (per 100 counts), then the oracle's belief over the graph's modes and
+    its current skill, one-hot (for a retry: its displacement, force and grip change, and the
+    signals at its end).
     ``n_modes`` and ``n_skills`` come from the graph file.
 
     ## Rewards
