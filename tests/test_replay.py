@@ -192,8 +192,8 @@ def test_a_retry_lands_the_blade_again_along_the_slot_and_the_screw_comes_loose(
 
 
 def test_after_a_recovery_a_state_no_mode_explains_is_left_to_the_graph():
-    """A corrective retry lands the blade in the slot and is confirmed; the twists after it,
-    the tool held anew, read novel (no mode of the graph) while the screw turns. They are no
+    """A corrective retry lands the blade in the slot and is confirmed; a twist after it, the
+    tool held anew, reads novel (no mode of the graph) while the screw turns. That is no
     failure the policy learned to recover from: it is not asked again, and the graph turns the
     screw loose. (Asked, it retried the twists: each lifted the blade out of the slot.)"""
     from manigraph.envs.oracle_env import load_task_graph
@@ -203,9 +203,9 @@ def test_after_a_recovery_a_state_no_mode_explains_is_left_to_the_graph():
     cfg = TaskConfig("unscrew")
     graph = load_task_graph(cfg, None)
     plan = replay_plan(graph.skill_graph)
-    offset = 0.00795  # one of the evaluation's failure starts, the screw far along its slot
+    offset = 0.007950076990583829  # an evaluation failure start: the screw far along the slot
     retry = np.zeros(6, np.float32)
-    retry[0] = (offset + 0.00005) / make_task(cfg).retry_extents.displacement[0]
+    retry[0] = 0.008 / make_task(cfg).retry_extents.displacement[0]
     asked = []
 
     def policy(obs):

@@ -534,8 +534,9 @@ impl PyManipulationGraph {
         let x = vector(py, "x", x)?;
         Ok(guarded(|| self.inner.detector.classify(&x))?.into())
     }
-    /// Whether an end-of-skill signal shows success, a known failure, or a novel state:
-    /// returns (success, failure, verdict).
+    /// Whether an end-of-skill signal shows success, a known failure, or a novel state, read
+    /// against the skill's own modes (its success and failure modes): returns (success,
+    /// failure, verdict).
     fn judge(
         &self,
         py: Python<'_>,

@@ -172,10 +172,19 @@ impl ManipulationGraph {
         Ok(None)
     }
 
-    /// Reads an end-of-skill exploration signal against the skill's modes.
+    /// Reads an end-of-skill exploration signal against the skill's modes: its success mode
+    /// and the failure modes discovered after it, the outcomes the graph knows for it (a
+    /// skill without any is read against all modes).
     pub fn judge(&self, skill: usize, features: &[f64]) -> Result<Outcome> {
         self.skills.check_skill(skill)?;
-        let verdict = self.exploration_detector.classify(features)?;
+        // After a corrective retry the screwdriver sits anew in the hand: a twist that turned
+        // the screw explored nearer a failure of the landing (one finger's electrodes, the
+        // lateral force) than its own success, though within that mode's novelty tests.
+        let own: Vec<usize> = self.success_mode[skill]
+            .into_iter()
+            .chain(self.failure_modes[skill].iter().copied())
+            .collect();
+        let verdict = self.exploration_detector.classify_among(features, &own)?;
         let success = verdict.mode.is_some() && verdict.mode == self.success_mode[skill];
         Ok(Outcome {
             verdict,

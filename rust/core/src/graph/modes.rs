@@ -618,8 +618,38 @@ impl ModeDetector {
     pub fn classify(&self, x: &[f64]) -> Result<Verdict> {
         self.check_signal(x)?;
         let (d, log_lik) = self.scores(x, 0..self.dim);
+        self.novelty_verdict(x, &d, &log_lik)
+    }
+
+    /// Classifies one exploration signal among the modes `modes` only (the outcomes one skill
+    /// can have): the nearest of them, the posterior over them and the novelty tests of
+    /// [`Self::classify`]. Empty `modes` classifies among all; a mode the detector does not
+    /// have is an error.
+    pub fn classify_among(&self, x: &[f64], modes: &[usize]) -> Result<Verdict> {
+        self.check_signal(x)?;
+        if let Some(&m) = modes
+            .iter()
+            .find(|&&m| !self.models.iter().any(|model| model.mode == m))
+        {
+            return Err(Error::invalid("modes", m, "not a mode of the detector"));
+        }
+        let (mut d, mut log_lik) = self.scores(x, 0..self.dim);
+        if !modes.is_empty() {
+            for (k, model) in self.models.iter().enumerate() {
+                if !modes.contains(&model.mode) {
+                    d[k] = f64::INFINITY;
+                    log_lik[k] = f64::NEG_INFINITY;
+                }
+            }
+        }
+        self.novelty_verdict(x, &d, &log_lik)
+    }
+
+    /// The verdict with the full-feature novelty tests: the nearest mode's distance against
+    /// its threshold, each feature against its limit.
+    fn novelty_verdict(&self, x: &[f64], d: &[f64], log_lik: &[f64]) -> Result<Verdict> {
         let nearest_d = d.iter().copied().fold(f64::INFINITY, f64::min);
-        self.verdict(&d, &log_lik, |m| {
+        self.verdict(d, log_lik, |m| {
             nearest_d > m.novelty_threshold
                 || (0..self.dim).any(|j| deviation(m, x, j) > m.feature_limits[j])
         })
@@ -788,6 +818,33 @@ mod tests {
         let far = det.classify(&[10.0, 10.0, 10.0]).unwrap();
         assert!(far.novel && far.mode.is_none());
         assert!(matches!(det.classify(&[0.0; 2]), Err(Error::Shape { .. })));
+    }
+
+    #[test]
+    fn a_signal_is_classified_among_the_modes_asked_for() {
+        // Two modes over 11 features, 0.2 apart in the first (about 3.5 sd): a signal 0.12
+        // along is nearer mode 1, and among mode 0 alone it is mode 0, within its tests.
+        let mut rng = SplitMix64::new(7);
+        let mut centre = [0.0; 11];
+        let mut f = cloud(&centre, 20, &mut rng);
+        centre[0] = 0.2;
+        f.extend(cloud(&centre, 20, &mut rng));
+        let labels: Vec<usize> = (0..40).map(|i| i / 20).collect();
+        let det = ModeDetector::fit(&f, 11, &labels).unwrap();
+        let mut x = [0.0; 11];
+        x[0] = 0.12;
+        assert_eq!(det.classify(&x).unwrap().mode, Some(1));
+        let v = det.classify_among(&x, &[0]).unwrap();
+        assert_eq!(v.mode, Some(0), "{v:?}");
+        assert!((v.confidence - 1.0).abs() < 1e-12, "{v:?}");
+        assert_eq!(det.classify_among(&x, &[]).unwrap().mode, Some(1));
+        // Far from mode 0 it is novel among mode 0, not forced into it.
+        x[0] = 1.0;
+        assert!(det.classify_among(&x, &[0]).unwrap().novel);
+        assert!(matches!(
+            det.classify_among(&x, &[2]),
+            Err(Error::InvalidParameter { .. })
+        ));
     }
 
     #[test]
