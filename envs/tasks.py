@@ -310,8 +310,9 @@ class UnscrewTask(Task):
     #: by 0.05 rad, where the grasp's extents (30 mm, 0.3 rad) would put a random retry;
     #: along the slot the head is 10 mm long. So only along the slot does a retry go far; the
     #: rest stays within what the slot forgives (with 1 mm across, 3 mm up or down, 0.03 rad
-    #: and 1 mm of grip most exploring retries missed whatever they did along it: 12-22% of
-    #: PPO's training episodes were confirmed, with these 50-56%).
+    #: and 1 mm of grip most exploring retries missed whatever they did along it: 8-24% of
+    #: PPO's training episodes were confirmed, with these 50-74%; random retries now recover
+    #: 5 of 10 quick-run failure starts, PPO's 9).
     retry_extents = RetryExtents(displacement=(0.012, 0.0002, 0.001), yaw=0.02, grip=0.0005)
     #: A retried landing reads, on its way down, like the turn's success: skipping ahead, the
     #: probe then left the turn out and its insert started with the blade across the slot.
