@@ -616,9 +616,7 @@ impl ModeDetector {
 
     /// Classifies one exploration signal.
     pub fn classify(&self, x: &[f64]) -> Result<Verdict> {
-        self.check_signal(x)?;
-        let (d, log_lik) = self.scores(x, 0..self.dim);
-        self.novelty_verdict(x, &d, &log_lik)
+        self.classify_among(x, &[])
     }
 
     /// Classifies one exploration signal among the modes `modes` only (the outcomes one skill
@@ -642,14 +640,9 @@ impl ModeDetector {
                 }
             }
         }
-        self.novelty_verdict(x, &d, &log_lik)
-    }
-
-    /// The verdict with the full-feature novelty tests: the nearest mode's distance against
-    /// its threshold, each feature against its limit.
-    fn novelty_verdict(&self, x: &[f64], d: &[f64], log_lik: &[f64]) -> Result<Verdict> {
+        // Novel: the nearest mode's distance beyond its threshold, or a feature beyond its limit.
         let nearest_d = d.iter().copied().fold(f64::INFINITY, f64::min);
-        self.verdict(d, log_lik, |m| {
+        self.verdict(&d, &log_lik, |m| {
             nearest_d > m.novelty_threshold
                 || (0..self.dim).any(|j| deviation(m, x, j) > m.feature_limits[j])
         })
