@@ -156,6 +156,10 @@ class Task:
     #: (``envs.driver``): about the spread of the contacts a recovery starts from, so that a
     #: policy network's inputs are of order one.
     wrist_units: tuple[float, float] = (10.0, 1.0)
+    #: The graph's detector that judges a recovery's probe (the oracle's ``probe_detector``):
+    #: ``"window"``, whose spread covers the probe's own force and grasp, or
+    #: ``"exploration"``, the tighter one learned on mode discovery's explorations.
+    probe_detector: str = "window"
 
     def __init__(self, config: TaskConfig) -> None:
         self.config = config
@@ -321,6 +325,11 @@ class UnscrewTask(Task):
     #: starts); those tell how far off the screw is (a linear fit: 0.28 mm rms), but per 10 N and
     #: per N m they were inputs of 0.02 to the policy network.
     wrist_units = (0.25, 0.025)
+    #: The twisting exploration after a probe's turn tells how well the blade sits in the slot
+    #: (its torque is 5-8 sd low landed 1.6-2 mm beyond where it should, within 1.4 sd up to
+    #: 1.2 mm), which the window detector's spread (sd 3 times wider, limits of 15 sd) hid:
+    #: it confirmed retries whose later twists walked the blade out of the slot.
+    probe_detector = "exploration"
 
     def scene(self, perturbation: Perturbation = NOMINAL) -> Scene:
         return scenes.unscrew_scene(
@@ -371,7 +380,7 @@ class UnscrewTask(Task):
         touching = sim.in_contact(self.blade, self.head)
         tip_xy = sim.data.site_xpos[self.tip][:2] - sim.data.xpos[self.screw][:2]
         over_slot = np.linalg.norm(tip_xy) < 0.001
-        turned = abs(sim.data.qpos[self.turn]) > 0.02
+        turned = sim.data.qpos[self.turn] > 0.02  # unscrewing turns it positive (see success)
         # The blade's centre beyond the head's square while it touches the head: it rests on
         # the head's end or edge (the screw was not where the replay expected it), not across
         # its top. Touch alone reads the same; not an event of the task.
@@ -386,7 +395,10 @@ class UnscrewTask(Task):
         }
 
     def success(self, sim, history):
-        return bool(abs(sim.data.qpos[self.turn]) > 0.5)
+        # Loosened: turned the unscrewing way (positive yaw). A blade walked off the slot and
+        # rubbing the head's side turns it back like a gear (recovered episodes: +0.54 rad,
+        # then -0.92): that screw is tighter than it was, not loose.
+        return bool(sim.data.qpos[self.turn] > 0.5)
 
     def physics_update(self, sim: Simulation) -> None:
         """Stiction of the thread: once the screw has broken loose it turns with less friction."""

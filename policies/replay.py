@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from manigraph._core import ManipulationGraph, Oracle, window_features
+from manigraph._core import WORLD_CONTACT_FEATURES, ManipulationGraph, Oracle, window_features
 from manigraph.envs.control import Motion
 from manigraph.envs.driver import FRAMES_PER_STEP, Driver
 from manigraph.envs.episodes import Episode, oracle_frame
@@ -104,8 +104,8 @@ def task_judge(config) -> str:
 Policy = Callable[[np.ndarray], np.ndarray]
 
 
-#: The recovery oracle's settings: as in the recovery environments (``skip_ahead``, which the
-#: task decides, ``Task.recovery_skips_ahead``, is added by :func:`recover`).
+#: The recovery oracle's settings: as in the recovery environments (``skip_ahead`` and
+#: ``probe_detector``, which the task decides, are added by :func:`recover`).
 RECOVERY_ORACLE = {
     "termination": "skill_success",
     "advance": False,
@@ -147,7 +147,11 @@ def recover(
     skill, then explorations); returns whether it did and the skill reached. Where the task
     recovers by corrective retries, at most ``RETRY_ATTEMPTS`` of them (one per action)."""
     skill = run.skill
-    config = {**RECOVERY_ORACLE, "skip_ahead": episode.task.recovery_skips_ahead}
+    config = {
+        **RECOVERY_ORACLE,
+        "skip_ahead": episode.task.recovery_skips_ahead,
+        "probe_detector": episode.task.probe_detector,
+    }
     rec = Oracle(watch.oracle_graph, 1, config)
     rec.reset(0, skill)
     driver = recovery_driver(episode, run, plan)
@@ -275,9 +279,12 @@ class GraphReplay:
             start_frame, attempts, reached = episode.frames, 0, False
             start_pose, start_grip = ctl.pose.copy(), ctl.fingers.copy()
             force = np.zeros(3)
+            recovered_before = any(r.recovered for r in result.runs)
             while True:
                 attempts += 1
-                reached, novel = self._run_motion(episode, watch, ps, target, force)
+                reached, novel = self._run_motion(
+                    episode, watch, ps, target, force, after_recovery=recovered_before
+                )
                 if reached or not self.goal_detection or attempts > self.max_retries:
                     break
                 force = force + np.array([0.0, 0.0, -RETRY_FORCE])
@@ -303,8 +310,7 @@ class GraphReplay:
                 # never saw (after a recovered landing the twists read novel while the screw
                 # turned, and a corrective retry of a twist lifted the blade out of the slot).
                 # Before one, it is where the replay went wrong, as where training starts.
-                after_recovery = any(r.recovered for r in result.runs)
-                if self.recovery is not None and not (novel and after_recovery):
+                if self.recovery is not None and not (novel and recovered_before):
                     run.recovered, reached = recover(
                         episode, watch, run, self.recovery, self.recovery_steps, self.plan
                     )
@@ -343,24 +349,32 @@ class GraphReplay:
         mode = self.graph.success_mode(run.skill)
         return mode is not None and all(self.graph.success_mode(b) != mode for b in before)
 
-    def _explore_and_judge(self, episode, watch, ps) -> tuple[bool, bool]:
+    def _explore_and_judge(self, episode, watch, ps, after_recovery) -> tuple[bool, bool]:
         """Explores after the skill and judges the exploration against its modes; returns
-        whether it shows the skill's success and whether it matches no mode."""
+        whether it shows the skill's success and whether it matches no mode. After a
+        confirmed recovery it is judged on the held object's contact with the world, as the
+        recovery's probe is: the policy's grip and pushing left the tool sitting anew in the
+        hand, which the electrodes read (the twists that loosened the screw after a retried
+        landing read novel by one finger's peak electrode)."""
         from manigraph.pipeline.learn import MODE_STRIDE, MODE_WINDOW
 
         first, last = explore(episode, rotations=explores_rotations(episode.config))
         frames = episode.oracle_frames(first, last)
         x = window_features(frames, MODE_WINDOW, MODE_STRIDE).mean(axis=0)
-        success, failure, verdict = self.graph.judge(ps.skill, x)
+        features = WORLD_CONTACT_FEATURES if after_recovery else None
+        success, failure, verdict = self.graph.judge(ps.skill, x, features)
         if success:
             watch.goal_held = ps.skill == watch.goal_skill
         elif failure or ps.skill == watch.goal_skill:
             watch.goal_held = False
         return bool(success), bool(verdict.novel)
 
-    def _run_motion(self, episode, watch, ps, target, force) -> tuple[bool, bool]:
+    def _run_motion(
+        self, episode, watch, ps, target, force, after_recovery=False
+    ) -> tuple[bool, bool]:
         """Runs the skill's motion; returns whether its goal was seen and whether the
-        oracle's last verdict on it matched no mode (novel)."""
+        oracle's last verdict on it matched no mode (novel). ``after_recovery``: a recovery
+        was confirmed earlier in the episode."""
         # Watched by the oracle, the target is held a moment, so that the oracle's window can
         # fill with the state the skill ended in; open loop too, which only does not act on
         # the verdict (the task's verdict needs every skill's: without the hold the peg's
@@ -377,7 +391,7 @@ class GraphReplay:
         if by_exploration:
             # The whole motion, unwatched: no window verdict counts, the exploration judges.
             episode.run(motion)
-            return self._explore_and_judge(episode, watch, ps)
+            return self._explore_and_judge(episode, watch, ps, after_recovery)
         check_from = int(GOAL_WINDOW_SHARE * motion.frames)
         count = [0]
         detector = self.goal_detectors.get(ps.skill) if self.goal_detection else None

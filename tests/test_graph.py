@@ -221,6 +221,25 @@ def test_novel_states_are_flagged_not_forced(manipulation):
     assert not success and not failure
 
 
+def test_a_skill_can_be_judged_on_some_features_only(manipulation):
+    """The lift's success with the second half of the features far off (a grasp the policy
+    changed, say) is novel on all features and the lift's success on the first half."""
+    graph, *_, centres, inv = manipulation
+    s2 = inv[2]
+    x = centres["lifted"].copy()
+    x[4:] = -6.0
+    success, failure, verdict = graph.judge(s2, x)
+    assert verdict.novel and not success and not failure
+    success, failure, verdict = graph.judge(s2, x, features=[0, 1, 2, 3])
+    assert success and not failure and verdict.mode == graph.success_mode(s2)
+    success, failure, verdict = graph.judge(s2, centres["slipped"], features=[0, 1, 2, 3])
+    assert failure and verdict.mode == graph.failure_modes(s2)[0]
+    with pytest.raises(mg.InvalidParameterError, match=r"features = 8: not one of the 8 mode"):
+        graph.judge(s2, x, features=[0, 8])
+    with pytest.raises(mg.InvalidParameterError, match=r"features\[0\]"):
+        graph.judge(s2, x, features=[-1])
+
+
 def test_unknown_skill_or_mode_and_bad_features(manipulation):
     graph, *_ = manipulation
     with pytest.raises(mg.InvalidParameterError, match="unknown mode"):

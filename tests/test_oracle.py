@@ -99,6 +99,9 @@ def test_oracle_bad_input_is_specific(graph):
         Oracle(g, 1, {"windw": 10})
     with pytest.raises(ConfigError):
         Oracle(g, 1, {"termination": "sometimes"})
+    with pytest.raises(ConfigError, match="probe_detector|unknown variant"):
+        Oracle(g, 1, {"probe_detector": "tactile"})
+    Oracle(g, 1, {"probe_detector": "exploration"})
     with pytest.raises(ValueError, match="confirm"):
         Oracle(g, 1, {"confirm": 0})
     with pytest.raises(ValueError, match="skill"):

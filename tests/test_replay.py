@@ -160,9 +160,10 @@ def test_a_retry_lands_the_blade_again_along_the_slot_and_the_screw_comes_loose(
     beside the head and the oracle sees the first skill fail. A retry displaced by the screw's
     offset (ground truth, test harness only) lands it on the head, is confirmed, and the rest of
     the graph turns the screw loose. The probe of a landing runs the turn and the insert (the
-    turn's success is also how an insert fails): 3 mm further it is not confirmed; 2 mm
-    further the insert's success still shows, where the twist then fails and the oracle sees
-    it (its limit: along the slot, only the twist tells where the blade sits)."""
+    turn's success is also how an insert fails) and is judged by the exploration detector: 2
+    mm further the twisting exploration's torque shows the blade sitting badly in the slot
+    and it is not confirmed (by the window detector it was, and the later twists walked the
+    blade out of the slot)."""
     from manigraph.envs.oracle_env import load_task_graph
     from manigraph.envs.tasks import TaskConfig, make_task
     from manigraph.skills import replay_plan
@@ -175,8 +176,7 @@ def test_a_retry_lands_the_blade_again_along_the_slot_and_the_screw_comes_loose(
     offset = perturbation.object_offset[0]
     for shift, confirmed, recovered in (
         (offset, True, True),
-        (offset + 0.002, True, False),
-        (offset + 0.003, False, False),
+        (offset + 0.002, False, False),
     ):
         action = np.array([shift / along_slot, 0, 0, 0, 0, 0], np.float32)
         ep = Episode(cfg, perturbation, seed=6)
@@ -191,11 +191,12 @@ def test_a_retry_lands_the_blade_again_along_the_slot_and_the_screw_comes_loose(
         assert result.success is recovered and result.oracle_goal is recovered
 
 
-def test_after_a_recovery_a_state_no_mode_explains_is_left_to_the_graph():
-    """A corrective retry lands the blade in the slot and is confirmed; a twist after it, the
-    tool held anew, reads novel (no mode of the graph) while the screw turns. That is no
-    failure the policy learned to recover from: it is not asked again, and the graph turns the
-    screw loose. (Asked, it retried the twists: each lifted the blade out of the slot.)"""
+def test_after_a_recovery_skills_are_judged_on_the_contact_with_the_world():
+    """A corrective retry lands the blade in the slot and is confirmed; the twists after it, the
+    tool held anew, turn the screw loose. Judged on all features they read novel (one finger's
+    peak electrode beyond the twist's envelope), and the oracle called the task failed; judged
+    on the tool's contact with the world, as the recovery's probe is, each is seen to succeed,
+    and the policy is not asked again."""
     from manigraph.envs.oracle_env import load_task_graph
     from manigraph.envs.tasks import Perturbation, TaskConfig, make_task
     from manigraph.skills import replay_plan
@@ -219,9 +220,9 @@ def test_after_a_recovery_a_state_no_mode_explains_is_left_to_the_graph():
         ep.close()
     assert result.runs[0].recovered and asked == [plan[0].skill]
     later = result.runs[1:]
-    assert any(r.novel and not r.goal_detected for r in later)
-    assert not any(r.recovered for r in later)
-    assert result.success
+    assert later and later[-1].skill == graph.goal_skill  # the twists, up to the goal's
+    assert all(r.goal_detected and not r.novel for r in later)
+    assert result.success and result.oracle_goal
 
 
 def test_a_recovery_supersedes_earlier_verdicts_only_in_a_state_of_progress():

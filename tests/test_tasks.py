@@ -212,6 +212,20 @@ def test_head_edge_says_the_blade_rests_on_the_heads_end_not_across_its_top():
     assert not any(s["head_edge"] and not s["tip_contact"] for s in missed_all)
 
 
+def test_a_screw_is_loosened_only_when_turned_the_unscrewing_way():
+    """A blade walked off the slot turns the screw back, rubbing the head's side like a gear:
+    that screw is tighter, not loose, however far it turned."""
+    ep = Episode(config_for("unscrew"), seed=0)
+    try:
+        turn = ep.sim.model.joint("screw_turn").qposadr[0]
+        for angle, loose in ((0.9, True), (0.3, False), (-0.9, False)):
+            ep.sim.data.qpos[turn] = angle
+            assert ep.task.success(ep.sim, {}) == loose
+            assert ep.task.contact_state(ep.sim)["loosen"] == (angle > 0)
+    finally:
+        ep.close()
+
+
 def test_same_seed_same_signals_other_seed_other_signals():
     cfg = TaskConfig("peg", groove="straight")
 

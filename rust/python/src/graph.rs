@@ -536,15 +536,22 @@ impl PyManipulationGraph {
     }
     /// Whether an end-of-skill signal shows success, a known failure, or a novel state, read
     /// against the skill's own modes (its success and failure modes): returns (success,
-    /// failure, verdict).
+    /// failure, verdict). ``features`` (indices into the mode features, e.g.
+    /// ``WORLD_CONTACT_FEATURES``) judges on those only.
+    #[pyo3(signature = (skill, x, features=None))]
     fn judge(
         &self,
         py: Python<'_>,
         skill: usize,
         x: &Bound<'_, PyAny>,
+        features: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<(bool, bool, PyVerdict)> {
         let x = vector(py, "x", x)?;
-        let o = guarded(|| self.inner.judge(skill, &x))?;
+        let subset = features.map(|f| indices(py, "features", f)).transpose()?;
+        let o = guarded(|| match &subset {
+            Some(subset) => self.inner.judge_on(skill, &x, subset),
+            None => self.inner.judge(skill, &x),
+        })?;
         Ok((o.success, o.failure, o.verdict.into()))
     }
     fn to_dot(&self) -> String {

@@ -35,8 +35,8 @@ pub struct PyOracle {
 impl PyOracle {
     /// An oracle over `graph` for `num_envs` environments; `config` holds any of
     /// `OracleConfig`'s fields (window, confirm, min_confidence, hazard, force_limit,
-    /// termination, advance, skip_ahead, verify, weights={success, goal, progress, failure,
-    /// novel, force, time}).
+    /// termination, advance, skip_ahead, verify, probe_detector ("window" or "exploration"),
+    /// weights={success, goal, progress, failure, novel, force, time}).
     #[new]
     #[pyo3(signature = (graph, num_envs=1, config=None))]
     fn new(
@@ -220,6 +220,10 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(window_features, m)?)?;
     m.add("FRAME_DIM", features::FRAME_DIM)?;
     m.add("FEATURE_DIM", features::FEATURE_DIM)?;
+    m.add(
+        "WORLD_CONTACT_FEATURES",
+        features::WORLD_CONTACT_FEATURES.to_vec(),
+    )?;
     m.add("REWARD_TERMS", RewardTerms::NAMES.to_vec())?;
     Ok(())
 }

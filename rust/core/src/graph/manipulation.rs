@@ -176,21 +176,41 @@ impl ManipulationGraph {
     /// and the failure modes discovered after it, the outcomes the graph knows for it (a
     /// skill without any is read against all modes).
     pub fn judge(&self, skill: usize, features: &[f64]) -> Result<Outcome> {
+        let own = self.own_modes(skill)?;
+        let verdict = self.exploration_detector.classify_among(features, &own)?;
+        Ok(self.outcome(skill, verdict))
+    }
+
+    /// [`Self::judge`] on the features `subset` only (as
+    /// [`ModeDetector::classify_on`]): after a recovery whose grip and pushing changed the
+    /// grasp, the held object's contact with the world tells the outcome, the electrodes no
+    /// longer do.
+    pub fn judge_on(&self, skill: usize, features: &[f64], subset: &[usize]) -> Result<Outcome> {
+        let own = self.own_modes(skill)?;
+        let verdict = self
+            .exploration_detector
+            .classify_among_on(features, &own, subset)?;
+        Ok(self.outcome(skill, verdict))
+    }
+
+    fn own_modes(&self, skill: usize) -> Result<Vec<usize>> {
         self.skills.check_skill(skill)?;
         // After a corrective retry the screwdriver sits anew in the hand: a twist that turned
         // the screw explored nearer a failure of the landing (one finger's electrodes, the
         // lateral force) than its own success, though within that mode's novelty tests.
-        let own: Vec<usize> = self.success_mode[skill]
+        Ok(self.success_mode[skill]
             .into_iter()
             .chain(self.failure_modes[skill].iter().copied())
-            .collect();
-        let verdict = self.exploration_detector.classify_among(features, &own)?;
+            .collect())
+    }
+
+    fn outcome(&self, skill: usize, verdict: Verdict) -> Outcome {
         let success = verdict.mode.is_some() && verdict.mode == self.success_mode[skill];
-        Ok(Outcome {
+        Outcome {
             verdict,
             success,
             failure: verdict.mode.is_some() && !success,
-        })
+        }
     }
 
     /// Graphviz DOT: skills as nodes inside clusters of their success modes, edges labelled

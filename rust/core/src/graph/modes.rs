@@ -561,15 +561,30 @@ impl ModeDetector {
     /// nearest mode, posterior and the envelope test over those features (the mean-distance
     /// test's thresholds belong to all features, so it is left out).
     pub fn classify_on(&self, x: &[f64], subset: &[usize]) -> Result<Verdict> {
+        self.classify_among_on(x, &[], subset)
+    }
+
+    /// [`Self::classify_on`] among the modes `modes` only (empty: all), as
+    /// [`Self::classify_among`] restricts [`Self::classify`].
+    pub fn classify_among_on(
+        &self,
+        x: &[f64],
+        modes: &[usize],
+        subset: &[usize],
+    ) -> Result<Verdict> {
         self.check_signal(x)?;
         if let Some(&j) = subset.iter().find(|&&j| j >= self.dim) {
             return Err(Error::invalid(
-                "subset",
+                "features",
                 j,
-                format!("features are 0..{}", self.dim),
+                format!(
+                    "not one of the {} mode features (0 to {})",
+                    self.dim,
+                    self.dim - 1
+                ),
             ));
         }
-        let (d, log_lik) = self.scores(x, subset.iter().copied());
+        let (d, log_lik) = self.scores_among(x, modes, subset.iter().copied())?;
         self.verdict(&d, &log_lik, |m| {
             subset
                 .iter()
@@ -625,13 +640,30 @@ impl ModeDetector {
     /// have is an error.
     pub fn classify_among(&self, x: &[f64], modes: &[usize]) -> Result<Verdict> {
         self.check_signal(x)?;
+        let (d, log_lik) = self.scores_among(x, modes, 0..self.dim)?;
+        // Novel: the nearest mode's distance beyond its threshold, or a feature beyond its limit.
+        let nearest_d = d.iter().copied().fold(f64::INFINITY, f64::min);
+        self.verdict(&d, &log_lik, |m| {
+            nearest_d > m.novelty_threshold
+                || (0..self.dim).any(|j| deviation(m, x, j) > m.feature_limits[j])
+        })
+    }
+
+    /// [`Self::scores`] with the models outside `modes` (unless empty) out of reach; a mode
+    /// the detector does not have is an error.
+    fn scores_among(
+        &self,
+        x: &[f64],
+        modes: &[usize],
+        features: impl Iterator<Item = usize> + Clone,
+    ) -> Result<(Vec<f64>, Vec<f64>)> {
         if let Some(&m) = modes
             .iter()
             .find(|&&m| !self.models.iter().any(|model| model.mode == m))
         {
             return Err(Error::invalid("modes", m, "not a mode of the detector"));
         }
-        let (mut d, mut log_lik) = self.scores(x, 0..self.dim);
+        let (mut d, mut log_lik) = self.scores(x, features);
         if !modes.is_empty() {
             for (k, model) in self.models.iter().enumerate() {
                 if !modes.contains(&model.mode) {
@@ -640,12 +672,7 @@ impl ModeDetector {
                 }
             }
         }
-        // Novel: the nearest mode's distance beyond its threshold, or a feature beyond its limit.
-        let nearest_d = d.iter().copied().fold(f64::INFINITY, f64::min);
-        self.verdict(&d, &log_lik, |m| {
-            nearest_d > m.novelty_threshold
-                || (0..self.dim).any(|j| deviation(m, x, j) > m.feature_limits[j])
-        })
+        Ok((d, log_lik))
     }
 }
 
@@ -838,6 +865,15 @@ mod tests {
             det.classify_among(&x, &[2]),
             Err(Error::InvalidParameter { .. })
         ));
+        // Off in the first feature only: among mode 0 on the others it is mode 0 still.
+        let others: Vec<usize> = (1..11).collect();
+        assert_eq!(
+            det.classify_among_on(&x, &[0], &others).unwrap().mode,
+            Some(0)
+        );
+        assert!(det.classify_among_on(&x, &[0], &[0, 1]).unwrap().novel);
+        assert!(det.classify_among_on(&x, &[2], &others).is_err());
+        assert!(det.classify_among_on(&x, &[0], &[11]).is_err());
     }
 
     #[test]

@@ -24,8 +24,9 @@
 //! like it (the peg hovering above the board, or resting in the groove beside the hole) ends
 //! in one of the next skill's failure modes. The oracle classifies the exploration as mode
 //! discovery saw them (the mean of their window features, on the features of the object's
-//! contact with the world, [`features::WORLD_CONTACT_FEATURES`]) and pays the success only when
-//! it shows the expected success mode; otherwise
+//! contact with the world, [`features::WORLD_CONTACT_FEATURES`], by the detector
+//! [`OracleConfig::probe_detector`] names) and pays the success only when it shows the
+//! expected success mode; otherwise
 //! the exploration's mode is entered (a failure, or novel). A rejected success is asked about
 //! again only after another mode was entered in between.
 //!
@@ -89,6 +90,18 @@ pub enum Termination {
     Goal,
 }
 
+/// Which of the graph's detectors judges a probe's exploration ([`Oracle::confirm`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ProbeDetector {
+    /// The window detector, whose spread covers how a skill's windows vary while it runs (the
+    /// probe's own force and grasp vary with where the policy left the hand).
+    Window,
+    /// The exploration detector, learned on the explorations themselves as mode discovery
+    /// ran them: tighter, for a task whose replays are judged by exploration too.
+    Exploration,
+}
+
 /// The oracle's settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -113,6 +126,8 @@ pub struct OracleConfig {
     pub skip_ahead: bool,
     /// Pay a success only after an exploration confirms it (see the module documentation).
     pub verify: bool,
+    /// The detector that judges the confirming exploration.
+    pub probe_detector: ProbeDetector,
     pub weights: RewardWeights,
 }
 
@@ -128,6 +143,7 @@ impl Default for OracleConfig {
             advance: true,
             skip_ahead: false,
             verify: false,
+            probe_detector: ProbeDetector::Window,
             weights: RewardWeights::default(),
         }
     }
@@ -654,12 +670,11 @@ impl Oracle {
                 *xj += v / n as f64;
             }
         }
-        // The window detector's spread: the probe's own force and grasp vary with where the
-        // policy left the hand, more than the explorations of mode discovery did.
-        let verdict = self
-            .graph
-            .detector
-            .classify_on(&x, &features::WORLD_CONTACT_FEATURES)?;
+        let detector = match self.config.probe_detector {
+            ProbeDetector::Window => &self.graph.detector,
+            ProbeDetector::Exploration => &self.graph.exploration_detector,
+        };
+        let verdict = detector.classify_on(&x, &features::WORLD_CONTACT_FEATURES)?;
         let w = self.config.weights;
         let mut terms = RewardTerms::default();
         let (mut success, mut failure, mut terminated) = (false, false, false);
@@ -1064,6 +1079,33 @@ mod tests {
         assert!(until_verify(&mut o, &mut rng));
         let j = o.confirm(0, &batch(&[2.0], 40, &mut rng), None).unwrap();
         assert!(j.success && j.terminated && j.terms.success > 0.0);
+    }
+
+    #[test]
+    fn the_probe_is_judged_by_the_detector_the_config_names() {
+        for (detector, confirmed) in [
+            (ProbeDetector::Window, true),
+            (ProbeDetector::Exploration, false),
+        ] {
+            let mut g = graph();
+            // An exploration detector with the two modes' means the other way round: it reads
+            // the success's pressing as the light contact of the other mode.
+            let models = &mut g.exploration_detector.models;
+            let first = models[0].mean.clone();
+            models[0].mean = std::mem::replace(&mut models[1].mean, first);
+            let skill = g.goal_skill;
+            let config = OracleConfig {
+                termination: Termination::SkillSuccess,
+                verify: true,
+                probe_detector: detector,
+                ..OracleConfig::default()
+            };
+            let mut o = oracle_at(g, config, skill);
+            let mut rng = SplitMix64::new(11);
+            assert!(step_until_verify(&mut o, 2.0, &mut rng));
+            let j = o.confirm(0, &batch(&[2.0], 40, &mut rng), None).unwrap();
+            assert_eq!(j.success, confirmed, "{detector:?}");
+        }
     }
 
     #[test]
