@@ -115,7 +115,6 @@ class OracleEnv(gym.Env):
         # dropped straight into the hole): that is a recovery too, where the task allows it.
         cfg.setdefault("skip_ahead", recovery and make_task(task).recovery_skips_ahead)
         cfg.setdefault("verify", recovery)
-        cfg.setdefault("probe_detector", make_task(task).probe_detector)
         if recovery:
             # A recovery starts in a failure mode and passes through states no exploration saw
             # (the groove's edge, the hole's rim): paying for entering them taught PPO to stay

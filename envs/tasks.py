@@ -156,10 +156,6 @@ class Task:
     #: (``envs.driver``): about the spread of the contacts a recovery starts from, so that a
     #: policy network's inputs are of order one.
     wrist_units: tuple[float, float] = (10.0, 1.0)
-    #: The graph's detector that judges a recovery's probe (the oracle's ``probe_detector``):
-    #: ``"window"``, whose spread covers the probe's own force and grasp, or
-    #: ``"exploration"``, the tighter one learned on mode discovery's explorations.
-    probe_detector: str = "window"
 
     def __init__(self, config: TaskConfig) -> None:
         self.config = config
@@ -325,11 +321,6 @@ class UnscrewTask(Task):
     #: starts); those tell how far off the screw is (a linear fit: 0.28 mm rms), but per 10 N and
     #: per N m they were inputs of 0.02 to the policy network.
     wrist_units = (0.25, 0.025)
-    #: The twisting exploration after a probe's turn tells how well the blade sits in the slot
-    #: (its torque is 5-8 sd low landed 1.6-2 mm beyond where it should, within 1.4 sd up to
-    #: 1.2 mm), which the window detector's spread (sd 3 times wider, limits of 15 sd) hid:
-    #: it confirmed retries whose later twists walked the blade out of the slot.
-    probe_detector = "exploration"
 
     def scene(self, perturbation: Perturbation = NOMINAL) -> Scene:
         return scenes.unscrew_scene(

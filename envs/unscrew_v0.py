@@ -61,7 +61,7 @@ class UnscrewEnv(OracleEnv):
     ``kind`` ("recovery", "retry" or "task"), ``graph`` (a manipulation graph file of this task;
     default the bundled one), ``failure_case``, ``oracle`` (a dict of oracle settings: window,
     confirm, hazard, force_limit, termination, advance, skip_ahead, verify, probe_detector,
-    weights; a recovery's probe is judged by the exploration detector here),
+    weights),
     ``render_mode`` ("rgb_array").
 
     ## Version History
@@ -72,8 +72,7 @@ class UnscrewEnv(OracleEnv):
       The wrist observed per 0.25 N and 0.025 N m (was 10 N, 1 N m); a retry's extents other
       than along the slot within the slot's play (were 1 mm across, 3 mm in z, 0.03 rad, 1 mm
       of grip). Ground truth counts the screw loose only turned the unscrewing way (by
-      more than 0.5 rad; it took either way before). A recovery's probe is judged by the
-      graph's exploration detector (was the window detector).
+      more than 0.5 rad; it took either way before).
     """
 
     def __init__(

@@ -104,8 +104,8 @@ def task_judge(config) -> str:
 Policy = Callable[[np.ndarray], np.ndarray]
 
 
-#: The recovery oracle's settings: as in the recovery environments (``skip_ahead`` and
-#: ``probe_detector``, which the task decides, are added by :func:`recover`).
+#: The recovery oracle's settings: as in the recovery environments (``skip_ahead``, which the
+#: task decides, and the probe's detector are added by :func:`recover`).
 RECOVERY_ORACLE = {
     "termination": "skill_success",
     "advance": False,
@@ -141,16 +141,19 @@ def recover(
     policy: Policy,
     max_steps: int,
     plan: list[PlannedSkill] | None = None,
+    probe_detector: str = "window",
 ) -> tuple[bool, int]:
     """Lets ``policy`` act, as in a recovery environment, until the oracle sees the success of
     ``run``'s skill or of a later skill, confirmed by a probe (with ``plan``: the next planned
     skill, then explorations); returns whether it did and the skill reached. Where the task
-    recovers by corrective retries, at most ``RETRY_ATTEMPTS`` of them (one per action)."""
+    recovers by corrective retries, at most ``RETRY_ATTEMPTS`` of them (one per action).
+    ``probe_detector``: the graph's detector that judges the probe (the oracle's setting;
+    the recovery environments use ``"window"``)."""
     skill = run.skill
     config = {
         **RECOVERY_ORACLE,
         "skip_ahead": episode.task.recovery_skips_ahead,
-        "probe_detector": episode.task.probe_detector,
+        "probe_detector": probe_detector,
     }
     rec = Oracle(watch.oracle_graph, 1, config)
     rec.reset(0, skill)
@@ -312,7 +315,13 @@ class GraphReplay:
                 # Before one, it is where the replay went wrong, as where training starts.
                 if self.recovery is not None and not (novel and recovered_before):
                     run.recovered, reached = recover(
-                        episode, watch, run, self.recovery, self.recovery_steps, self.plan
+                        episode,
+                        watch,
+                        run,
+                        self.recovery,
+                        self.recovery_steps,
+                        self.plan,
+                        self._probe_detector(),
                     )
                     run.end_frame = episode.frames
                     if run.recovered:
@@ -342,6 +351,16 @@ class GraphReplay:
             )
         result.success = bool(episode.recording().success)
         return result, watch
+
+    def _probe_detector(self) -> str:
+        """The detector that judges a recovery's probe. Judged by exploration, the replay
+        judges the probe's exploration as it judges every skill's, by the exploration detector:
+        after the unscrew's turn its twisting torque is 5-8 sd low for a landing 1.6-2 mm too
+        far along the slot, within 1.4 sd up to 1.2 mm, which the window detector's spread (3
+        times wider, limits of 15 sd) hid, and the later twists walked such blades out of the
+        slot. (The recovery environments keep the window detector: rewarded by the exploration
+        detector, PPO confirmed 10-16% of 1,000 retries and none of its selection episodes.)"""
+        return "exploration" if self.judge == "exploration" else "window"
 
     def _new(self, run: SkillRun) -> bool:
         """Whether ``run``'s skill ends in a success mode no skill before it in the plan does."""
