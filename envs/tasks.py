@@ -311,8 +311,8 @@ class UnscrewTask(Task):
     #: along the slot the head is 10 mm long. So only along the slot does a retry go far; the
     #: rest stays within what the slot forgives (with 1 mm across, 3 mm up or down, 0.03 rad
     #: and 1 mm of grip most exploring retries missed whatever they did along it: 8-24% of
-    #: PPO's training episodes were confirmed, with these 50-74%; random retries now recover
-    #: 5 of 10 quick-run failure starts, PPO's 9).
+    #: PPO's training episodes were confirmed, with these 46-74%; in the quick run's
+    #: evaluation random retries recover 1 of 10 failure starts, PPO's 8).
     retry_extents = RetryExtents(displacement=(0.012, 0.0002, 0.001), yaw=0.02, grip=0.0005)
     #: A retried landing reads, on its way down, like the turn's success: skipping ahead, the
     #: probe then left the turn out and its insert started with the blade across the slot.
