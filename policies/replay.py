@@ -359,7 +359,7 @@ class GraphReplay:
         far along the slot, within 1.4 sd up to 1.2 mm, which the window detector's spread (3
         times wider, limits of 15 sd) hid, and the later twists walked such blades out of the
         slot. (The recovery environments keep the window detector: rewarded by the exploration
-        detector, PPO confirmed 10-16% of 1,000 retries and none of its selection episodes.)"""
+        detector, PPO confirmed 10-26% of 1,000 retries and none of its selection episodes.)"""
         return "exploration" if self.judge == "exploration" else "window"
 
     def _new(self, run: SkillRun) -> bool:
