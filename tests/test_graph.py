@@ -238,6 +238,8 @@ def test_a_skill_can_be_judged_on_some_features_only(manipulation):
         graph.judge(s2, x, features=[0, 8])
     with pytest.raises(mg.InvalidParameterError, match=r"features\[0\]"):
         graph.judge(s2, x, features=[-1])
+    with pytest.raises(mg.EmptyInputError, match="features"):
+        graph.judge(s2, x, features=[])
 
 
 def test_unknown_skill_or_mode_and_bad_features(manipulation):

@@ -573,6 +573,13 @@ impl ModeDetector {
         subset: &[usize],
     ) -> Result<Verdict> {
         self.check_signal(x)?;
+        if subset.is_empty() {
+            // On no features every mode is at distance 0: the first would always be named.
+            return Err(Error::Empty {
+                name: "features".into(),
+                what: "the features to classify on".into(),
+            });
+        }
         if let Some(&j) = subset.iter().find(|&&j| j >= self.dim) {
             return Err(Error::invalid(
                 "features",
@@ -874,6 +881,10 @@ mod tests {
         assert!(det.classify_among_on(&x, &[0], &[0, 1]).unwrap().novel);
         assert!(det.classify_among_on(&x, &[2], &others).is_err());
         assert!(det.classify_among_on(&x, &[0], &[11]).is_err());
+        assert!(matches!(
+            det.classify_among_on(&x, &[0], &[]),
+            Err(Error::Empty { .. })
+        ));
     }
 
     #[test]
