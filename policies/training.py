@@ -7,6 +7,12 @@ policy (``model.zip``: the best by the oracle's judgement of deterministic episo
 ``SELECTION_EVERY``), the latest training state (``last.zip``; training again into the same
 folder resumes from it), periodic checkpoints, TensorBoard logs (when ``tensorboard`` is
 installed) and ``progress.json``.
+
+A config may name ``strict_probe_timesteps``: the chosen policy then trains on for that many
+steps rewarded with the probe judged by the graph's exploration detector (``STRICT_PROBE``), as
+the evaluation's replay judges the unscrew's, in ``strict/`` (its own ``last.zip``, ``best.json``
+and checkpoints; the policy it started from is ``strict/start.zip``); its best becomes
+``model.zip``.
 """
 
 from __future__ import annotations
@@ -24,7 +30,13 @@ from manigraph.envs.tasks import TaskConfig
 
 ALGOS = ("ppo", "sac")
 
-_COMMON = {"n_envs": int, "learning_rate": float, "gamma": float, "batch_size": int}
+_COMMON = {
+    "n_envs": int,
+    "learning_rate": float,
+    "gamma": float,
+    "batch_size": int,
+    "strict_probe_timesteps": int,
+}
 _KEYS: dict[str, dict[str, type]] = {
     "ppo": {
         **_COMMON,
@@ -48,6 +60,12 @@ _KEYS: dict[str, dict[str, type]] = {
 }
 _POSITIVE = {"n_envs", "learning_rate", "batch_size", "n_steps", "n_epochs", "buffer_size", "tau"}
 _UNIT = {"gamma", "gae_lambda", "tau"}
+_NON_NEGATIVE = {"strict_probe_timesteps"}
+
+#: The oracle settings of a strict-probe phase (see the module's docstring).
+STRICT_PROBE = {"probe_detector": "exploration"}
+#: A strict-probe phase's subfolder of the run folder.
+STRICT_DIR = "strict"
 
 
 class TrainingConfigError(ValueError):
@@ -87,6 +105,8 @@ def load_algo_config(algo: str, env_id: str, path: str | Path | None = None) -> 
             raise TrainingConfigError(f"{path} [{env_id}]: {k} = {v!r} must be {t.__name__}")
         if k in _POSITIVE and not v > 0:
             raise TrainingConfigError(f"{path} [{env_id}]: {k} = {v} must be > 0")
+        if k in _NON_NEGATIVE and v < 0:
+            raise TrainingConfigError(f"{path} [{env_id}]: {k} = {v} must be >= 0")
         if k in _UNIT and not 0 < v <= 1:
             raise TrainingConfigError(f"{path} [{env_id}]: {k} = {v} must be in (0, 1]")
         if k == "net_arch" and not (v and all(isinstance(x, int) and x > 0 for x in v)):
@@ -94,19 +114,23 @@ def load_algo_config(algo: str, env_id: str, path: str | Path | None = None) -> 
     return cfg
 
 
-def make_env(task: TaskConfig, graph: str | Path, kind: str = "recovery"):
-    """One environment of the task (with its time limit)."""
+def make_env(task: TaskConfig, graph: str | Path, kind: str = "recovery", oracle=None):
+    """One environment of the task (with its time limit); ``oracle``: oracle settings."""
     import gymnasium as gym
 
     from manigraph.envs.registration import env_id
 
-    kwargs = {"kind": kind, "graph": str(graph)}
+    kwargs: dict[str, Any] = {"kind": kind, "graph": str(graph)}
+    if oracle is not None:
+        kwargs["oracle"] = dict(oracle)
     if task.task == "peg":
         kwargs.update(groove=task.groove, clearance=task.clearance)
     return gym.make(env_id(task.task, kind), **kwargs)
 
 
-def make_vec_env(task: TaskConfig, graph: str | Path, n_envs: int, seed: int, kind="recovery"):
+def make_vec_env(
+    task: TaskConfig, graph: str | Path, n_envs: int, seed: int, kind="recovery", oracle=None
+):
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
     from manigraph.envs.registration import max_episode_steps
@@ -115,10 +139,10 @@ def make_vec_env(task: TaskConfig, graph: str | Path, n_envs: int, seed: int, ki
     if kind == "retry":
         # A retry's frames are as long as its skill: environments retrying different skills
         # cannot share one batched oracle call; each judges its own (the simulation dominates).
-        venv = DummyVecEnv([lambda: make_env(task, graph, kind)] * n_envs)
+        venv = DummyVecEnv([lambda: make_env(task, graph, kind, oracle)] * n_envs)
     else:
         venv = OracleVecEnv(
-            [lambda: make_env(task, graph, kind).unwrapped] * n_envs,
+            [lambda: make_env(task, graph, kind, oracle).unwrapped] * n_envs,
             max_episode_steps=max_episode_steps(kind),
         )
     venv.seed(seed)
@@ -134,11 +158,12 @@ SELECTION_EPISODES = 5
 SELECTION_SEED = 10_000
 
 
-def oracle_recoveries(model, env, episodes: int = SELECTION_EPISODES) -> int:
+def oracle_recoveries(model, env, episodes: int | None = None) -> int:
     """Episodes of ``env`` (a recovery environment with a time limit) the deterministic
-    ``model`` ends with an oracle-confirmed success; the seeds are fixed."""
+    ``model`` ends with an oracle-confirmed success; the seeds are fixed. ``episodes``:
+    ``SELECTION_EPISODES`` by default."""
     wins = 0
-    for k in range(episodes):
+    for k in range(SELECTION_EPISODES if episodes is None else episodes):
         obs, _ = env.reset(seed=SELECTION_SEED + k)
         for _ in range(env.spec.max_episode_steps if env.spec else 80):
             obs, _, terminated, truncated, info = env.step(
@@ -251,81 +276,124 @@ def train(
     show: bool = True,
 ):
     """Trains (or resumes) a recovery policy of the task's recovery kind (2 mm steps, or
-    corrective retries: ``Task.recovery_kind``); returns the model."""
+    corrective retries: ``Task.recovery_kind``), then its strict-probe phase when the config
+    names one (the module's docstring); returns the model (saved as ``out/model.zip``)."""
     from stable_baselines3 import PPO, SAC
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 
     from manigraph.envs.registration import env_id
     from manigraph.envs.tasks import make_task
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     kind = make_task(task).recovery_kind
-    eid = env_id(task.task, kind)
-    cfg = load_algo_config(algo, eid, config)
+    cfg = load_algo_config(algo, env_id(task.task, kind), config)
+    strict_steps = cfg.pop("strict_probe_timesteps", 0)
     n_envs = cfg.pop("n_envs")
-    net_arch = cfg.pop("net_arch")
-    policy_kwargs: dict[str, Any] = {"net_arch": net_arch}
+    policy_kwargs: dict[str, Any] = {"net_arch": cfg.pop("net_arch")}
     if "log_std_init" in cfg:
         policy_kwargs["log_std_init"] = cfg.pop("log_std_init")
-    env = make_vec_env(task, graph, n_envs, seed, kind)
-    judge = make_env(task, graph, kind)
-    cls = {"ppo": PPO, "sac": SAC}[algo]
-    try:
-        import tensorboard  # noqa: F401
+    phase = _Phase(
+        {"ppo": PPO, "sac": SAC}[algo], task, graph, kind, n_envs, algo, cfg, policy_kwargs, show
+    )
+    model, trained = phase.run(out, total_timesteps, seed)
+    if strict_steps > 0:
+        import shutil
 
-        tb = str(out / "tensorboard")
-    except ImportError:
-        tb = None
-    model_path, last_path = out / "model.zip", out / "last.zip"
-    resume = last_path if last_path.exists() else None
-    if resume is not None:
-        model = cls.load(resume, env=env, device="cpu")
-        remaining = total_timesteps - model.num_timesteps
-    else:
-        model = cls(
-            "MlpPolicy",
-            env,
-            seed=seed,
-            device="cpu",
-            tensorboard_log=tb,
-            policy_kwargs=policy_kwargs,
-            verbose=0,
-            **cfg,
-        )
-        remaining = total_timesteps
-    if tb is None:
-        # Without tensorboard SB3 would configure a logger in a fresh SB3-<date> folder under
-        # the system's temporary directory at every learn() and leave it there; progress.json
-        # is this run's log.
-        from stable_baselines3.common.logger import Logger
-
-        model.set_logger(Logger(folder=None, output_formats=[]))
-    if remaining > 0:
-        checkpoints = CheckpointCallback(
-            max(1000 // n_envs, 1), str(out / "checkpoints"), name_prefix=algo
-        )
-        progress = _Progress(total_timesteps, out / "progress.json", show)
-        keep = _KeepBest(judge, out, SELECTION_EVERY[kind])
-        model.learn(
-            remaining,
-            callback=CallbackList([checkpoints, progress, keep]),
-            reset_num_timesteps=resume is None,
-        )
         from manigraph.io import atomic_path
 
-        with atomic_path(last_path) as tmp:
-            model.save(tmp)  # where training resumes
-        # The policy to use: the best by the oracle's own judgement, not the last one.
-        if (out / "best.zip").exists():
-            model = cls.load(out / "best.zip", env=env, device="cpu")
-        with atomic_path(model_path) as tmp:
-            model.save(tmp)
-    elif model_path.exists():
-        model = cls.load(model_path, env=env, device="cpu")
-    env.close()
-    judge.close()
+        strict = out / STRICT_DIR
+        if trained and strict.exists():
+            shutil.rmtree(strict)  # it started from a policy that has now trained on
+        start = strict / "start.zip"
+        if not start.exists():
+            with atomic_path(start) as tmp:
+                model.save(tmp)
+        # Fresh failure starts (seed + 1); the strict oracle also chooses the best.
+        model, _ = phase.run(strict, strict_steps, seed + 1, STRICT_PROBE, start)
+        with atomic_path(out / "model.zip") as tmp:
+            model.save(tmp)  # the policy to use is the strict phase's
     return model
+
+
+class _Phase:
+    """One training phase of a run folder: from scratch or from ``start``, resumed from the
+    folder's ``last.zip``, the best policy by the oracle's judgement kept as ``model.zip``."""
+
+    def __init__(self, cls, task, graph, kind, n_envs, algo, cfg, policy_kwargs, show) -> None:
+        self.cls, self.task, self.graph, self.kind = cls, task, graph, kind
+        self.n_envs, self.algo, self.cfg, self.policy_kwargs = n_envs, algo, cfg, policy_kwargs
+        self.show = show
+
+    def run(self, out: Path, total_timesteps: int, seed: int, oracle=None, start=None):
+        """Returns the model to use and whether it trained now (else it was loaded)."""
+        cls = self.cls
+        out.mkdir(parents=True, exist_ok=True)
+        env = make_vec_env(self.task, self.graph, self.n_envs, seed, self.kind, oracle)
+        judge = make_env(self.task, self.graph, self.kind, oracle)
+        try:
+            import tensorboard  # noqa: F401
+
+            tb = str(out / "tensorboard")
+        except ImportError:
+            tb = None
+        model_path, last_path = out / "model.zip", out / "last.zip"
+        resume = last_path.exists()
+        if resume:
+            model = cls.load(last_path, env=env, device="cpu")
+            remaining = total_timesteps - model.num_timesteps
+        elif start is not None:
+            model = cls.load(start, env=env, device="cpu", tensorboard_log=tb)
+            model.set_random_seed(seed)  # loading restores no random state
+            remaining = total_timesteps
+        else:
+            model = cls(
+                "MlpPolicy",
+                env,
+                seed=seed,
+                device="cpu",
+                tensorboard_log=tb,
+                policy_kwargs=self.policy_kwargs,
+                verbose=0,
+                **self.cfg,
+            )
+            remaining = total_timesteps
+        if tb is None:
+            # Without tensorboard SB3 would configure a logger in a fresh SB3-<date> folder
+            # under the system's temporary directory at every learn() and leave it there;
+            # progress.json is this run's log.
+            from stable_baselines3.common.logger import Logger
+
+            model.set_logger(Logger(folder=None, output_formats=[]))
+        trained = remaining > 0
+        if trained:
+            from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+
+            from manigraph.io import atomic_path
+
+            checkpoints = CheckpointCallback(
+                max(1000 // self.n_envs, 1), str(out / "checkpoints"), name_prefix=self.algo
+            )
+            progress = _Progress(total_timesteps, out / "progress.json", self.show)
+            keep = _KeepBest(judge, out, SELECTION_EVERY[self.kind])
+            model.learn(
+                remaining,
+                callback=CallbackList([checkpoints, progress, keep]),
+                reset_num_timesteps=not resume,
+            )
+            with atomic_path(last_path) as tmp:
+                model.save(tmp)  # where training resumes
+            # The policy to use: the best by the oracle's own judgement, not the last one.
+            if (out / "best.zip").exists():
+                model = cls.load(out / "best.zip", env=env, device="cpu")
+            with atomic_path(model_path) as tmp:
+                model.save(tmp)
+        else:
+            # The phase's own choice: a strict phase after it replaces model.zip, not best.zip.
+            chosen = out / "best.zip" if (out / "best.zip").exists() else model_path
+            if chosen.exists():
+                model = cls.load(chosen, env=env, device="cpu")
+        env.close()
+        judge.close()
+        return model, trained
 
 
 def load_policy(path: str | Path, algo: str = "ppo"):

@@ -78,6 +78,11 @@ def test_training_configs_are_validated(tmp_path):
     bad.write_text('["manigraph/PegInHoleRecovery-v0"]\nn_steps = "many"\n')
     with pytest.raises(TrainingConfigError, match="n_steps"):
         load_algo_config("ppo", "manigraph/PegInHoleRecovery-v0", bad)
+    bad.write_text('["manigraph/PegInHoleRecovery-v0"]\nstrict_probe_timesteps = -1\n')
+    with pytest.raises(TrainingConfigError, match="strict_probe_timesteps = -1 must be >= 0"):
+        load_algo_config("ppo", "manigraph/PegInHoleRecovery-v0", bad)
+    unscrew = load_algo_config("ppo", "manigraph/UnscrewRetry-v0")
+    assert unscrew["strict_probe_timesteps"] > 0
     with pytest.raises(TrainingConfigError, match="no section"):
         load_algo_config("ppo", "manigraph/Nothing-v0")
     with pytest.raises(TrainingConfigError, match="unknown algorithm"):
@@ -243,6 +248,60 @@ def test_the_grasp_trains_corrective_retries_and_keeps_the_best(tmp_path):
         assert env.spec.id == "manigraph/GraspRetry-v0"
     finally:
         env.close()
+
+
+def test_a_strict_probe_phase_trains_on_from_the_chosen_policy(tmp_path, monkeypatch):
+    """With ``strict_probe_timesteps`` the chosen policy trains on in ``strict/`` with the probe
+    judged by the exploration detector (its environments and its judge); its best becomes
+    ``model.zip``; training again resumes both phases and changes nothing."""
+    import numpy as np
+    from stable_baselines3 import PPO
+
+    from manigraph.envs.oracle_env import bundled_graph_path
+    from manigraph.envs.tasks import TaskConfig
+    from manigraph.policies import training
+
+    monkeypatch.setattr(training, "SELECTION_EPISODES", 1)
+    oracles = []
+    make_env = training.make_env
+
+    def recording(task, graph, kind="recovery", oracle=None):
+        oracles.append(oracle)
+        return make_env(task, graph, kind, oracle)
+
+    monkeypatch.setattr(training, "make_env", recording)
+    config = tmp_path / "ppo.toml"
+    config.write_text(
+        '["manigraph/UnscrewRetry-v0"]\nn_envs = 1\nn_steps = 2\nbatch_size = 2\n'
+        "n_epochs = 1\nnet_arch = [8]\nstrict_probe_timesteps = 2\n"
+    )
+    cfg, out = TaskConfig("unscrew"), tmp_path / "rl"
+    graph = bundled_graph_path(cfg)
+    model = training.train(cfg, graph, out, 2, config=config, show=False)
+    strict = out / training.STRICT_DIR
+    assert oracles == [None, None, training.STRICT_PROBE, training.STRICT_PROBE]
+
+    def weights(path):
+        return [p.detach().numpy() for p in PPO.load(path, device="cpu").policy.parameters()]
+
+    # The strict phase started from the first phase's choice and chose by the strict oracle.
+    for a, b in zip(weights(out / "best.zip"), weights(strict / "start.zip"), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert json.loads((strict / "best.json").read_text())["of"] == 1
+    assert model.num_timesteps >= 2
+    for a, b in zip(weights(strict / "model.zip"), weights(out / "model.zip"), strict=True):
+        np.testing.assert_array_equal(a, b)
+    lasts = [(out / "last.zip").stat().st_mtime_ns, (strict / "last.zip").stat().st_mtime_ns]
+    oracles.clear()
+    again = training.train(cfg, graph, out, 2, config=config, show=False)
+    assert oracles == [None, None, training.STRICT_PROBE, training.STRICT_PROBE]
+    assert [
+        (out / "last.zip").stat().st_mtime_ns,
+        (strict / "last.zip").stat().st_mtime_ns,
+    ] == lasts
+    for a, b in zip(weights(strict / "model.zip"), weights(out / "model.zip"), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert again.num_timesteps == model.num_timesteps
 
 
 def _resume_without(key: str, cases, options, tmp_path) -> None:

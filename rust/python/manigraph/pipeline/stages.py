@@ -377,18 +377,22 @@ class Run:
         return out
 
     def train(self) -> Path:
-        from manigraph.policies.training import train
+        from manigraph.policies.training import load_algo_config, train
 
         model = self.path("rl") / "model.zip"
         done = self.path("rl") / "done.json"
         if not done.exists():
+            from manigraph.envs.registration import env_id
             from manigraph.envs.tasks import make_task
 
             algo = self.options.algo
             kind = make_task(self.config).recovery_kind
             steps = self.options.training_steps(kind)
             what = "corrective retries" if kind == "retry" else "steps"
-            _say(f"training a {algo.upper()} recovery policy for {steps} {what}")
+            cfg = load_algo_config(algo, env_id(self.config.task, kind))
+            strict = cfg.get("strict_probe_timesteps", 0)
+            then = f", then {strict} rewarded by the strict probe" if strict else ""
+            _say(f"training a {algo.upper()} recovery policy for {steps} {what}{then}")
             self.graph()
             t0 = time.perf_counter()
             train(
@@ -400,7 +404,10 @@ class Run:
                 seed=self.options.seed,
                 show=self.show,
             )
-            write_json(done, {"timesteps": steps, "seconds": time.perf_counter() - t0})
+            seconds = time.perf_counter() - t0
+            write_json(
+                done, {"timesteps": steps, "strict_probe_timesteps": strict, "seconds": seconds}
+            )
         return model
 
     def evaluate(self) -> dict:
