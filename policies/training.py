@@ -122,7 +122,7 @@ def make_env(task: TaskConfig, graph: str | Path, kind: str = "recovery", oracle
 
     kwargs: dict[str, Any] = {"kind": kind, "graph": str(graph)}
     if oracle is not None:
-        kwargs["oracle"] = dict(oracle)
+        kwargs["oracle"] = oracle  # the environment copies it
     if task.task == "peg":
         kwargs.update(groove=task.groove, clearance=task.clearance)
     return gym.make(env_id(task.task, kind), **kwargs)
@@ -325,6 +325,8 @@ class _Phase:
 
     def run(self, out: Path, total_timesteps: int, seed: int, oracle=None, start=None):
         """Returns the model to use and whether it trained now (else it was loaded)."""
+        from manigraph.io import atomic_path
+
         cls = self.cls
         out.mkdir(parents=True, exist_ok=True)
         env = make_vec_env(self.task, self.graph, self.n_envs, seed, self.kind, oracle)
@@ -367,8 +369,6 @@ class _Phase:
         if trained:
             from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 
-            from manigraph.io import atomic_path
-
             checkpoints = CheckpointCallback(
                 max(1000 // self.n_envs, 1), str(out / "checkpoints"), name_prefix=self.algo
             )
@@ -381,16 +381,15 @@ class _Phase:
             )
             with atomic_path(last_path) as tmp:
                 model.save(tmp)  # where training resumes
-            # The policy to use: the best by the oracle's own judgement, not the last one.
-            if (out / "best.zip").exists():
-                model = cls.load(out / "best.zip", env=env, device="cpu")
+        # The policy to use: the best by the oracle's own judgement, not the last one; trained
+        # before, too (a strict phase after this one replaces model.zip, not best.zip).
+        if (out / "best.zip").exists():
+            model = cls.load(out / "best.zip", env=env, device="cpu")
+        elif not trained and model_path.exists():
+            model = cls.load(model_path, env=env, device="cpu")
+        if trained:
             with atomic_path(model_path) as tmp:
                 model.save(tmp)
-        else:
-            # The phase's own choice: a strict phase after it replaces model.zip, not best.zip.
-            chosen = out / "best.zip" if (out / "best.zip").exists() else model_path
-            if chosen.exists():
-                model = cls.load(chosen, env=env, device="cpu")
         env.close()
         judge.close()
         return model, trained
