@@ -20,12 +20,14 @@ from __future__ import annotations
 import json
 import sys
 import time
+import zipfile
 from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from manigraph._core import ManigraphError
 from manigraph.envs.tasks import TaskConfig
 
 ALGOS = ("ppo", "sac")
@@ -70,6 +72,27 @@ STRICT_DIR = "strict"
 
 class TrainingConfigError(ValueError):
     """A training configuration that cannot be used; the message names the key."""
+
+
+class PolicyFileError(ManigraphError):
+    """A policy file (``model.zip``, ``last.zip``, ...) that is not a saved policy of this
+    algorithm for this environment; the message names the file."""
+
+
+def _load_model(cls, path: Path, **kwargs):
+    """``cls.load``, with a file that is not such a policy as a :class:`PolicyFileError`."""
+    try:
+        return cls.load(path, device="cpu", **kwargs)
+    # What SB3 raises for them: a truncated zip fails an assertion, another algorithm's policy
+    # lacks attributes, another environment's spaces do not match.
+    except (AssertionError, AttributeError, KeyError, EOFError, zipfile.BadZipFile) as e:
+        reason = f"{type(e).__name__}: {e}"
+    except ValueError as e:
+        reason = str(e)
+    raise PolicyFileError(
+        f"{path}: not a {cls.__name__} policy for this environment ({reason}); "
+        "delete it, or the run folder's rl/, to train again"
+    )
 
 
 def config_path(algo: str) -> Path:
@@ -340,10 +363,10 @@ class _Phase:
         model_path, last_path = out / "model.zip", out / "last.zip"
         resume = last_path.exists()
         if resume:
-            model = cls.load(last_path, env=env, device="cpu")
+            model = _load_model(cls, last_path, env=env)
             remaining = total_timesteps - model.num_timesteps
         elif start is not None:
-            model = cls.load(start, env=env, device="cpu", tensorboard_log=tb)
+            model = _load_model(cls, start, env=env, tensorboard_log=tb)
             model.set_random_seed(seed)  # loading restores no random state
             remaining = total_timesteps
         else:
@@ -384,9 +407,9 @@ class _Phase:
         # The policy to use: the best by the oracle's own judgement, not the last one; trained
         # before, too (a strict phase after this one replaces model.zip, not best.zip).
         if (out / "best.zip").exists():
-            model = cls.load(out / "best.zip", env=env, device="cpu")
+            model = _load_model(cls, out / "best.zip", env=env)
         elif not trained and model_path.exists():
-            model = cls.load(model_path, env=env, device="cpu")
+            model = _load_model(cls, model_path, env=env)
         if trained:
             with atomic_path(model_path) as tmp:
                 model.save(tmp)
@@ -399,5 +422,5 @@ def load_policy(path: str | Path, algo: str = "ppo"):
     """A trained model as a policy function ``obs -> action`` (deterministic)."""
     from stable_baselines3 import PPO, SAC
 
-    model = {"ppo": PPO, "sac": SAC}[algo].load(Path(path), device="cpu")
+    model = _load_model({"ppo": PPO, "sac": SAC}[algo], Path(path))
     return lambda obs: model.predict(obs, deterministic=True)[0]

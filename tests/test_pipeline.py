@@ -223,6 +223,31 @@ def test_sac_trains_a_recovery_policy_against_the_oracle(tiny_peg_run, tmp_path)
         env.close()
 
 
+def test_a_policy_file_that_is_not_one_is_a_typed_error(tiny_peg_run, tmp_path):
+    from manigraph import ManigraphError
+    from manigraph.policies.training import PolicyFileError, load_policy, train
+
+    rl = tmp_path / "rl"
+    rl.mkdir()
+    junk = rl / "last.zip"
+    junk.write_bytes(b"not a policy")
+    # Training resumes from last.zip: the file is named, and left as it was.
+    with pytest.raises(PolicyFileError, match=r"last\.zip: not a PPO policy"):
+        train(tiny_peg_run.config, tiny_peg_run.path("graph.json"), rl, 256, show=False)
+    assert junk.read_bytes() == b"not a policy"
+    # A zip cut short (SB3 fails an assertion on it), and an empty file.
+    import zipfile
+
+    cut = tmp_path / "cut.zip"
+    with zipfile.ZipFile(cut, "w") as z:
+        z.writestr("notes.txt", "no policy here")
+    (tmp_path / "empty.zip").write_bytes(b"")
+    for bad in (cut, tmp_path / "empty.zip"):
+        with pytest.raises(PolicyFileError, match=bad.name) as e:
+            load_policy(bad)
+        assert isinstance(e.value, ManigraphError)
+
+
 def test_the_grasp_trains_corrective_retries_and_keeps_the_best(tmp_path):
     """The grasp's recovery kind is the retry: training runs on GraspRetry-v0 (environments
     stepped one by one: a retry's frames are as long as its skill), scores the policy on
