@@ -8,6 +8,9 @@ policy (``model.zip``: the best by the oracle's judgement of deterministic episo
 folder resumes from it), periodic checkpoints, TensorBoard logs (when ``tensorboard`` is
 installed) and ``progress.json``.
 
+A policy file that is not one (cut short, another algorithm's or environment's) raises
+:class:`PolicyFileError` naming it.
+
 A config may name ``strict_probe_timesteps``: the chosen policy then trains on for that many
 steps rewarded with the probe judged by the graph's exploration detector (``STRICT_PROBE``), as
 the evaluation's replay judges the unscrew's, in ``strict/`` (its own ``last.zip``, ``best.json``
@@ -347,13 +350,21 @@ class _Phase:
         self.show = show
 
     def run(self, out: Path, total_timesteps: int, seed: int, oracle=None, start=None):
-        """Returns the model to use and whether it trained now (else it was loaded)."""
-        from manigraph.io import atomic_path
-
-        cls = self.cls
+        """Returns the model to use and whether it trained now (else it was loaded); the
+        phase's environments are closed however it ends."""
         out.mkdir(parents=True, exist_ok=True)
         env = make_vec_env(self.task, self.graph, self.n_envs, seed, self.kind, oracle)
         judge = make_env(self.task, self.graph, self.kind, oracle)
+        try:
+            return self._train_or_load(env, judge, out, total_timesteps, seed, start)
+        finally:
+            env.close()
+            judge.close()
+
+    def _train_or_load(self, env, judge, out: Path, total_timesteps: int, seed: int, start):
+        from manigraph.io import atomic_path
+
+        cls = self.cls
         try:
             import tensorboard  # noqa: F401
 
@@ -413,8 +424,6 @@ class _Phase:
         if trained:
             with atomic_path(model_path) as tmp:
                 model.save(tmp)
-        env.close()
-        judge.close()
         return model, trained
 
 
