@@ -224,6 +224,8 @@ def test_sac_trains_a_recovery_policy_against_the_oracle(tiny_peg_run, tmp_path)
 
 
 def test_a_policy_file_that_is_not_one_is_a_typed_error(tiny_peg_run, tmp_path):
+    import zipfile
+
     from manigraph import ManigraphError
     from manigraph.policies.training import PolicyFileError, load_policy, train
 
@@ -235,14 +237,12 @@ def test_a_policy_file_that_is_not_one_is_a_typed_error(tiny_peg_run, tmp_path):
     with pytest.raises(PolicyFileError, match=r"last\.zip: not a PPO policy"):
         train(tiny_peg_run.config, tiny_peg_run.path("graph.json"), rl, 256, show=False)
     assert junk.read_bytes() == b"not a policy"
-    # A zip cut short (SB3 fails an assertion on it), and an empty file.
-    import zipfile
-
-    cut = tmp_path / "cut.zip"
-    with zipfile.ZipFile(cut, "w") as z:
+    # A zip that holds no policy (SB3 fails an assertion on it), and an empty file.
+    other = tmp_path / "other.zip"
+    with zipfile.ZipFile(other, "w") as z:
         z.writestr("notes.txt", "no policy here")
     (tmp_path / "empty.zip").write_bytes(b"")
-    for bad in (cut, tmp_path / "empty.zip"):
+    for bad in (other, tmp_path / "empty.zip"):
         with pytest.raises(PolicyFileError, match=bad.name) as e:
             load_policy(bad)
         assert isinstance(e.value, ManigraphError)
