@@ -92,8 +92,10 @@ def _load_model(cls, path: Path, **kwargs):
         reason = f"{type(e).__name__}: {e}"
     except ValueError as e:
         reason = str(e)
+    # Loaded without an environment (``load_policy``) only the file itself can be wrong.
+    what = "for this environment" if kwargs.get("env") is not None else "file"
     raise PolicyFileError(
-        f"{path}: not a {cls.__name__} policy for this environment ({reason}); "
+        f"{path}: not a {cls.__name__} policy {what} ({reason}); "
         "delete it, or the run folder's rl/, to train again"
     )
 

@@ -234,7 +234,7 @@ def test_a_policy_file_that_is_not_one_is_a_typed_error(tiny_peg_run, tmp_path):
     junk = rl / "last.zip"
     junk.write_bytes(b"not a policy")
     # Training resumes from last.zip: the file is named, and left as it was.
-    with pytest.raises(PolicyFileError, match=r"last\.zip: not a PPO policy"):
+    with pytest.raises(PolicyFileError, match=r"last\.zip: not a PPO policy for this env"):
         train(tiny_peg_run.config, tiny_peg_run.path("graph.json"), rl, 256, show=False)
     assert junk.read_bytes() == b"not a policy"
     # A zip that holds no policy (SB3 fails an assertion on it), and an empty file.
@@ -243,7 +243,7 @@ def test_a_policy_file_that_is_not_one_is_a_typed_error(tiny_peg_run, tmp_path):
         z.writestr("notes.txt", "no policy here")
     (tmp_path / "empty.zip").write_bytes(b"")
     for bad in (other, tmp_path / "empty.zip"):
-        with pytest.raises(PolicyFileError, match=bad.name) as e:
+        with pytest.raises(PolicyFileError, match=rf"{bad.name}: not a PPO policy file") as e:
             load_policy(bad)
         assert isinstance(e.value, ManigraphError)
 
