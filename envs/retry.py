@@ -15,8 +15,8 @@ Action (``ACTION_DIM`` = 6, each in [-1, 1]): the start's displacement x, y, z a
 extra desired force along -z (none at or below 0) and the grip's change (more closing at 1,
 less at -1), each scaled by the task's :class:`~manigraph.envs.tasks.RetryExtents` (by
 default 30, 30, 10 mm and 0.3 rad, 2 N and 5 mm; unscrewing's are narrower: its blade has
-0.3 mm across the slot). One step is one retry:
-``RETRY_ATTEMPTS`` (``envs.registration``) of them at most per episode.
+0.3 mm across the slot, and it lands on the head's top, so none up or down). One step is one
+retry: ``RETRY_ATTEMPTS`` (``envs.registration``) of them at most per episode.
 """
 
 from __future__ import annotations

@@ -312,8 +312,13 @@ class UnscrewTask(Task):
     #: rest stays within what the slot forgives (with 1 mm across, 3 mm up or down, 0.03 rad
     #: and 1 mm of grip most exploring retries missed whatever they did along it: 8-24% of
     #: PPO's training episodes were confirmed, with these 46-74%; in the quick run's
-    #: evaluation random retries recover 1 of 10 failure starts, PPO's 8).
-    retry_extents = RetryExtents(displacement=(0.012, 0.0002, 0.001), yaw=0.02, grip=0.0005)
+    #: evaluation random retries recover 1 of 10 failure starts, PPO's 8). None up or down:
+    #: the blade lands on the head's hard top, where a lower target only presses harder (the
+    #: force's part of the action), and the probe's turn and insert, run from the landing,
+    #: kept that press: PPO's retries 0.6-0.85 mm low put the blade centred in the slot and
+    #: the probe's exploration pressed 1 N harder than mode discovery's (4.9 sd, novel), so
+    #: that such recoveries were refused and the next retry lost the slot.
+    retry_extents = RetryExtents(displacement=(0.012, 0.0002, 0.0), yaw=0.02, grip=0.0005)
     #: A retried landing reads, on its way down, like the turn's success: skipping ahead, the
     #: probe then left the turn out and its insert started with the blade across the slot.
     recovery_skips_ahead = False

@@ -81,8 +81,10 @@ def test_training_configs_are_validated(tmp_path):
     bad.write_text('["manigraph/PegInHoleRecovery-v0"]\nstrict_probe_timesteps = -1\n')
     with pytest.raises(TrainingConfigError, match="strict_probe_timesteps = -1 must be >= 0"):
         load_algo_config("ppo", "manigraph/PegInHoleRecovery-v0", bad)
-    unscrew = load_algo_config("ppo", "manigraph/UnscrewRetry-v0")
-    assert unscrew["strict_probe_timesteps"] > 0
+    bad.write_text('["manigraph/PegInHoleRecovery-v0"]\nstrict_probe_timesteps = 0\n')
+    assert load_algo_config("ppo", "manigraph/PegInHoleRecovery-v0", bad) == {
+        "strict_probe_timesteps": 0
+    }  # no strict phase (as unscrewing's config has it)
     with pytest.raises(TrainingConfigError, match="no section"):
         load_algo_config("ppo", "manigraph/Nothing-v0")
     with pytest.raises(TrainingConfigError, match="unknown algorithm"):
