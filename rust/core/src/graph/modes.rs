@@ -394,7 +394,7 @@ pub struct Verdict {
 /// Novelty rule, two tests; a signal is novel for its nearest mode when either fails:
 /// - with `d` the mean squared standardised distance of a signal to a mode, `d` exceeds
 ///   `NOVELTY_MARGIN` times the largest `d` of that mode's own training signals (at least
-///   `MIN_THRESHOLD`);
+///   [`min_novelty_threshold`]);
 /// - one feature alone lies outside the mode's envelope: its standardised deviation exceeds
 ///   `ENVELOPE_MARGIN` times the largest one of the mode's training signals on that feature (at
 ///   least `MIN_FEATURE_LIMIT`). The mean over features dilutes one deviating feature; the
@@ -415,7 +415,18 @@ pub const NOVELTY_MARGIN: f64 = 2.0;
 /// 1e-2 the tool height's floor was 2 mm, wider than the 3 mm between "in the hole" and
 /// "hovering above the board".
 pub const VARIANCE_FLOOR: f64 = 1e-3;
-pub const MIN_THRESHOLD: f64 = 1.0;
+/// The least novelty threshold of a mode over `dim` features: the 99th percentile of `d`
+/// under the mode's own model. There `d * dim` is chi-square with `dim` degrees of freedom, so
+/// a threshold of 1 (as until session 23) refused 44% of the signals that model gives over 11
+/// features: a held-out exploration of the blade on the screw head's end, within 2.3 sd on
+/// every feature (d 1.78), was novel because that mode's 5 training signals lay within 1.2 sd.
+/// Wilson-Hilferty's approximation of the quantile, within 0.3% from 3 degrees of freedom.
+pub fn min_novelty_threshold(dim: usize) -> f64 {
+    const Z_99: f64 = 2.326_347_874_040_841;
+    let k = dim.max(1) as f64;
+    let a = 2.0 / (9.0 * k);
+    (1.0 - a + Z_99 * a.sqrt()).powi(3)
+}
 pub const ENVELOPE_MARGIN: f64 = 2.0;
 /// Standard deviations (of the pooled variance) any mode's envelope allows at least.
 pub const MIN_FEATURE_LIMIT: f64 = 3.0;
@@ -502,7 +513,7 @@ impl ModeDetector {
             .map(|(mut model, rows)| {
                 model.variance = pooled.clone();
                 let worst = rows.iter().map(|r| distance(&model, r)).fold(0.0, f64::max);
-                model.novelty_threshold = (NOVELTY_MARGIN * worst).max(MIN_THRESHOLD);
+                model.novelty_threshold = (NOVELTY_MARGIN * worst).max(min_novelty_threshold(dim));
                 model.feature_limits = (0..dim)
                     .map(|j| {
                         let widest = rows
@@ -919,5 +930,43 @@ mod tests {
         x[10] = 5.0 * sd;
         assert_eq!(wide.classify(&x).unwrap().mode, Some(0));
         assert!(ModeDetector::fit_with_floor(&f, 11, &labels, Some(&[1.0])).is_err());
+    }
+
+    #[test]
+    fn the_least_threshold_is_the_chi_square_99th_percentile() {
+        // Tables: chi-square 0.99 quantiles for 3, 11 and 30 degrees of freedom.
+        for (k, q) in [(3, 11.345), (11, 24.725), (30, 50.892)] {
+            let t = min_novelty_threshold(k) * k as f64;
+            assert!((t - q).abs() / q < 3e-3, "{k}: {t} vs {q}");
+        }
+    }
+
+    #[test]
+    fn a_tight_mode_keeps_a_signal_typical_of_its_model() {
+        // A mode whose few training signals agree closely (the pooled variance belongs mostly
+        // to a broad mode) still takes a signal 1.3 pooled sd off on every feature (d 1.69),
+        // which its Gaussian model calls typical.
+        let mut rng = SplitMix64::new(9);
+        let mut f = Vec::new();
+        for _ in 0..5 {
+            f.extend((0..11).map(|_| 0.1 * (rng.next_f64() - 0.5)));
+        }
+        for _ in 0..30 {
+            f.extend((0..11).map(|_| 8.0 + 2.0 * (rng.next_f64() - 0.5)));
+        }
+        let labels: Vec<usize> = (0..35).map(|i| usize::from(i >= 5)).collect();
+        let det = ModeDetector::fit(&f, 11, &labels).unwrap();
+        let m = &det.models[0];
+        let x: Vec<f64> = (0..11)
+            .map(|j| m.mean[j] + 1.3 * m.variance[j].sqrt())
+            .collect();
+        let v = det.classify(&x).unwrap();
+        assert!(v.distance > 1.0, "{v:?}");
+        assert_eq!(v.mode, Some(0), "{v:?}");
+        // 2 sd off on every feature (d 4) is novel.
+        let far: Vec<f64> = (0..11)
+            .map(|j| m.mean[j] + 2.0 * m.variance[j].sqrt())
+            .collect();
+        assert!(det.classify(&far).unwrap().novel);
     }
 }
