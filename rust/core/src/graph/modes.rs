@@ -235,9 +235,16 @@ fn most_nominal(
 /// explorations the eigengap can split a success state (a grasp run of 6 nominal pinches: 4
 /// and 2, and the placed cylinder alike), and the smaller parts, labelled failure modes, had
 /// the oracle judge 6 of 10 held-out nominal executions failed. Such clusters are merged into
-/// the skill's success mode (itself never merged: it holds that skill's nominal explorations,
-/// so it is no other skill's nominal-only cluster), and the modes renumbered in order.
-/// Returns the number of modes and the labels.
+/// the skill's success mode, and the modes renumbered in order.
+///
+/// The success mode itself can be such a cluster, the skill's other nominal explorations in a
+/// state other skills succeed in too: with seed 1, 4 of a grasp's 6 nominal reaches formed a
+/// cluster of their own and 2 joined the release's success mode (the hand open at the cylinder
+/// on the table, which seed 0 gave the reach and the release alike): that mode became a
+/// failure of the reach (its 6 perturbed reaches went there too), and the oracle judged the
+/// reach failed in 4 of 10 held-out nominal executions. Then the skill's
+/// nominal-only clusters merge into that shared success mode (the one holding most of its
+/// nominal explorations). Returns the number of modes and the labels.
 fn merge_nominal_splits(
     k: usize,
     mut labels: Vec<usize>,
@@ -247,18 +254,40 @@ fn merge_nominal_splits(
     let success: Vec<Option<usize>> = (0..n_skills)
         .map(|s| most_nominal(k, &labels, explorations, s))
         .collect();
-    let mut target: Vec<usize> = (0..k).collect();
-    for (m, t) in target.iter_mut().enumerate() {
-        let mut members = explorations.iter().zip(&labels).filter(|(_, l)| **l == m);
-        let Some((first, _)) = members.next() else {
-            continue;
-        };
-        let skill = first.skill;
-        let only_nominal = first.nominal && members.all(|(e, _)| e.nominal && e.skill == skill);
-        if let Some(s) = success[skill].filter(|&s| only_nominal && s != m) {
-            *t = s;
-        }
-    }
+    // Per mode, the skill whose nominal explorations alone it holds.
+    let nominal_only: Vec<Option<usize>> = (0..k)
+        .map(|m| {
+            let mut members = explorations.iter().zip(&labels).filter(|(_, l)| **l == m);
+            let (first, _) = members.next()?;
+            let only = first.nominal && members.all(|(e, _)| e.nominal && e.skill == first.skill);
+            only.then_some(first.skill)
+        })
+        .collect();
+    // Per skill, the mode its nominal-only clusters merge into.
+    let home: Vec<Option<usize>> = (0..n_skills)
+        .map(|s| {
+            let own = success[s]?;
+            if nominal_only[own] != Some(s) {
+                return Some(own);
+            }
+            let mut nominal = vec![0usize; k];
+            for (e, &l) in explorations.iter().zip(&labels) {
+                if e.skill == s && e.nominal {
+                    nominal[l] += 1;
+                }
+            }
+            let shared = (0..k)
+                .filter(|&b| b != own && nominal[b] > 0)
+                .filter(|&b| (0..n_skills).any(|t| t != s && success[t] == Some(b)))
+                .max_by(|&a, &b| nominal[a].cmp(&nominal[b]).then(b.cmp(&a)));
+            Some(shared.unwrap_or(own))
+        })
+        .collect();
+    // A home is its own target (the skill's own success mode, or one holding other skills'
+    // explorations too), so every target is kept.
+    let target: Vec<usize> = (0..k)
+        .map(|m| nominal_only[m].and_then(|s| home[s]).unwrap_or(m))
+        .collect();
     let kept: Vec<usize> = (0..k).filter(|&m| target[m] == m).collect();
     let renumber = |m: usize| kept.binary_search(&target[m]).expect("a kept mode");
     for l in labels.iter_mut() {
@@ -811,6 +840,28 @@ mod tests {
             merge_nominal_splits(5, labels.clone(), &ex2, 2),
             (5, labels)
         );
+    }
+
+    #[test]
+    fn a_nominal_only_success_mode_joins_the_success_state_it_shares() {
+        let e = |skill, nominal| Exploration { skill, nominal };
+        // Mode 0: 4 of skill 0's nominal explorations alone; mode 1: its other 2, its
+        // perturbed ones and skill 1's nominal ones (skill 1's success); mode 2: skill 0
+        // perturbed.
+        #[rustfmt::skip]
+        let ex = [
+            e(0, true), e(0, true), e(0, true), e(0, true),
+            e(0, true), e(0, true), e(0, false), e(1, true), e(1, true), e(1, true),
+            e(0, false),
+        ];
+        let labels = vec![0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 2];
+        let (k, merged) = merge_nominal_splits(3, labels, &ex, 2);
+        assert_eq!(k, 2);
+        assert_eq!(merged, vec![0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1]);
+        // Shared with no other skill's success (skill 1 succeeding elsewhere), mode 0 stays
+        // skill 0's success.
+        let labels = vec![0, 0, 0, 0, 1, 1, 1, 2, 2, 2, 1];
+        assert_eq!(merge_nominal_splits(3, labels.clone(), &ex, 2), (3, labels));
     }
 
     #[test]
