@@ -11,6 +11,7 @@ with the simulator's ground truth afterwards; where a task is judged by explorat
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
@@ -57,6 +58,10 @@ class Watch:
         # explorations after each skill judge them, GraphReplay's judge="exploration": then
         # only a recovery policy's steps are fed, and they only set ``mode``).
         self.online = online
+        from manigraph.pipeline.learn import MODE_WINDOW
+
+        # The frames of the oracle's last window, for a judgement on some features only.
+        self.last_frames: deque[np.ndarray] = deque(maxlen=MODE_WINDOW)
 
     def set_skill(self, skill: int) -> None:
         self.oracle.set_skill(0, skill)
@@ -71,6 +76,7 @@ class Watch:
         return self.mode >= 0 and self.mode == self.oracle_graph.success_mode(self.skill)
 
     def feed(self, frames: np.ndarray) -> dict:
+        self.last_frames.extend(frames.reshape(-1, frames.shape[-1]))
         out = self.oracle.step(frames.reshape(1, -1, frames.shape[-1]))
         j = {k: v[0] for k, v in out.items()}
         self.mode = int(j["mode"])
@@ -381,7 +387,13 @@ class GraphReplay:
         frames = episode.oracle_frames(first, last)
         x = window_features(frames, MODE_WINDOW, MODE_STRIDE).mean(axis=0)
         features = WORLD_CONTACT_FEATURES if after_recovery else None
-        success, failure, verdict = self.graph.judge(ps.skill, x, features)
+        return self._judge(watch, ps, x, features, "exploration")
+
+    def _judge(self, watch, ps, x, features, detector) -> tuple[bool, bool]:
+        """Judges a skill's end by the mode features ``x`` (on ``features`` only, unless
+        None) and the graph's ``detector``, among the skill's own modes: whether it shows the
+        skill's success and whether it matches no mode; the task's verdict follows."""
+        success, failure, verdict = self.graph.judge(ps.skill, x, features, detector)
         if success:
             watch.goal_held = ps.skill == watch.goal_skill
         elif failure or ps.skill == watch.goal_skill:
@@ -433,4 +445,13 @@ class GraphReplay:
         novel = watch.mode < 0  # the window, full after the hold, matched no mode
         if stream is not None:
             return fired, novel
+        if after_recovery:
+            # The last window judged on the held object's contact with the world, as the
+            # probe and the exploration judge are: a grasp retried from a displaced start holds
+            # the cylinder elsewhere in the hand, and the placed cylinder's window read novel
+            # by the electrodes alone (13.8 and 17.7 sd on two fingers; on the world contact
+            # within its envelope) after 3 of 10 recoveries that ground truth had succeed.
+            frames = np.asarray(watch.last_frames)
+            x = window_features(frames, len(frames), 1).mean(axis=0)
+            return self._judge(watch, ps, x, WORLD_CONTACT_FEATURES, "window")
         return watch.reached, novel  # the oracle's verdict, acted on only with goal detection

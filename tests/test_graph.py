@@ -240,6 +240,13 @@ def test_a_skill_can_be_judged_on_some_features_only(manipulation):
         graph.judge(s2, x, features=[-1])
     with pytest.raises(mg.EmptyInputError, match="features"):
         graph.judge(s2, x, features=[])
+    # By the window detector too (an online window after a recovery).
+    success, _, verdict = graph.judge(s2, x, features=[0, 1, 2, 3], detector="window")
+    assert success and verdict.mode == graph.success_mode(s2)
+    with pytest.raises(mg.InvalidParameterError, match="detector"):
+        graph.judge(s2, x, detector="window")
+    with pytest.raises(mg.InvalidParameterError, match="detector"):
+        graph.judge(s2, x, features=[0], detector="online")
 
 
 def test_unknown_skill_or_mode_and_bad_features(manipulation):

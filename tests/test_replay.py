@@ -155,6 +155,44 @@ def test_a_retry_policy_takes_over_where_the_pinch_failed_and_the_task_goes_on()
         assert retries == (1 if recovered else RETRY_ATTEMPTS)
 
 
+def test_after_a_grasp_recovery_each_skill_is_judged_on_the_contact_with_the_world(
+    monkeypatch,
+):
+    """Judged online, a skill after a confirmed recovery is judged by its last window on the
+    held object's contact with the world, as the probe is: the retried pinch holds the cylinder
+    elsewhere in the hand, which the electrodes read (with seed 1's graph the placed cylinder
+    read novel after 3 of 10 recoveries that ground truth had succeed)."""
+    from manigraph._core import WORLD_CONTACT_FEATURES
+    from manigraph.envs.oracle_env import load_task_graph
+    from manigraph.envs.tasks import TaskConfig, make_task
+    from manigraph.skills import replay_plan
+
+    cfg = TaskConfig("grasp")
+    graph = load_task_graph(cfg, None)
+    plan = replay_plan(graph.skill_graph)
+    perturbation = failures.failure_case(cfg, "off_centre").draw(np.random.default_rng(0))
+    action = np.zeros(6, np.float32)
+    action[0] = perturbation.object_offset[0] / make_task(cfg).retry_extents.displacement[0]
+    judged = []
+    judge = replay.GraphReplay._judge
+
+    def spy(self, watch, ps, x, features, detector):
+        judged.append((ps.skill, None if features is None else list(features), detector))
+        return judge(self, watch, ps, x, features, detector)
+
+    monkeypatch.setattr(replay.GraphReplay, "_judge", spy)
+    ep = Episode(cfg, perturbation, seed=6)
+    try:
+        result, _ = replay.GraphReplay(plan, graph, recovery=lambda obs: action).run(ep)
+    finally:
+        ep.close()
+    assert result.first_failure == 1 and result.runs[1].recovered
+    later = result.runs[2:]
+    assert later and judged == [(r.skill, list(WORLD_CONTACT_FEATURES), "window") for r in later]
+    assert all(r.goal_detected and not r.novel for r in later)
+    assert result.success and result.oracle_goal
+
+
 def test_a_retry_lands_the_blade_again_along_the_slot_and_the_screw_comes_loose():
     """Unscrewing recovers by retries too: with the screw off along its slot, the blade lands
     beside the head and the oracle sees the first skill fail. A retry displaced by the screw's

@@ -1,7 +1,7 @@
 """Type stubs of the native module ``manigraph._core`` (checked against it by the tests)."""
 
 from os import PathLike
-from typing import Any, final
+from typing import Any, Literal, final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -256,7 +256,11 @@ class ManipulationGraph:
     def classify(self, x: ArrayLike) -> ModeVerdict: ...
     def classify_window(self, x: ArrayLike) -> ModeVerdict: ...
     def judge(
-        self, skill: int, x: ArrayLike, features: ArrayLike | None = None
+        self,
+        skill: int,
+        x: ArrayLike,
+        features: ArrayLike | None = None,
+        detector: Literal["exploration", "window"] = "exploration",
     ) -> tuple[bool, bool, ModeVerdict]: ...
     def to_dot(self) -> str: ...
     def save(self, path: str | PathLike[str]) -> None: ...

@@ -537,20 +537,29 @@ impl PyManipulationGraph {
     /// Whether an end-of-skill signal shows success, a known failure, or a novel state, read
     /// against the skill's own modes (its success and failure modes): returns (success,
     /// failure, verdict). ``features`` (indices into the mode features, e.g.
-    /// ``WORLD_CONTACT_FEATURES``) judges on those only.
-    #[pyo3(signature = (skill, x, features=None))]
+    /// ``WORLD_CONTACT_FEATURES``) judges on those only. ``detector``: ``"exploration"`` (an
+    /// exploration's mean window) or ``"window"`` (one online window, as the oracle reads it;
+    /// with ``features`` only).
+    #[pyo3(signature = (skill, x, features=None, detector="exploration"))]
     fn judge(
         &self,
         py: Python<'_>,
         skill: usize,
         x: &Bound<'_, PyAny>,
         features: Option<&Bound<'_, PyAny>>,
+        detector: &str,
     ) -> PyResult<(bool, bool, PyVerdict)> {
         let x = vector(py, "x", x)?;
         let subset = features.map(|f| indices(py, "features", f)).transpose()?;
-        let o = guarded(|| match &subset {
-            Some(subset) => self.inner.judge_on(skill, &x, subset),
-            None => self.inner.judge(skill, &x),
+        let o = guarded(|| match (&subset, detector) {
+            (Some(subset), "exploration") => self.inner.judge_on(skill, &x, subset),
+            (None, "exploration") => self.inner.judge(skill, &x),
+            (Some(subset), "window") => self.inner.judge_window_on(skill, &x, subset),
+            _ => Err(Error::invalid(
+                "detector",
+                detector,
+                "must be \"exploration\", or \"window\" with features",
+            )),
         })?;
         Ok((o.success, o.failure, o.verdict.into()))
     }

@@ -193,6 +193,20 @@ impl ManipulationGraph {
         Ok(self.outcome(skill, verdict))
     }
 
+    /// [`Self::judge_on`] by the window detector: a skill's last window after a recovery, as
+    /// an oracle judging online reads it, on the features `subset` only (a grasp retried from
+    /// a displaced start holds the cylinder elsewhere in the hand, which the electrodes read).
+    pub fn judge_window_on(
+        &self,
+        skill: usize,
+        features: &[f64],
+        subset: &[usize],
+    ) -> Result<Outcome> {
+        let own = self.own_modes(skill)?;
+        let verdict = self.detector.classify_among_on(features, &own, subset)?;
+        Ok(self.outcome(skill, verdict))
+    }
+
     fn own_modes(&self, skill: usize) -> Result<Vec<usize>> {
         self.skills.check_skill(skill)?;
         // After a corrective retry the screwdriver sits anew in the hand: a twist that turned
