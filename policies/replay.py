@@ -11,7 +11,6 @@ with the simulator's ground truth afterwards; where a task is judged by explorat
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
@@ -58,10 +57,6 @@ class Watch:
         # explorations after each skill judge them, GraphReplay's judge="exploration": then
         # only a recovery policy's steps are fed, and they only set ``mode``).
         self.online = online
-        from manigraph.pipeline.learn import MODE_WINDOW
-
-        # The frames of the oracle's last window, for a judgement on some features only.
-        self.last_frames: deque[np.ndarray] = deque(maxlen=MODE_WINDOW)
 
     def set_skill(self, skill: int) -> None:
         self.oracle.set_skill(0, skill)
@@ -76,7 +71,6 @@ class Watch:
         return self.mode >= 0 and self.mode == self.oracle_graph.success_mode(self.skill)
 
     def feed(self, frames: np.ndarray) -> dict:
-        self.last_frames.extend(frames.reshape(-1, frames.shape[-1]))
         out = self.oracle.step(frames.reshape(1, -1, frames.shape[-1]))
         j = {k: v[0] for k, v in out.items()}
         self.mode = int(j["mode"])
@@ -88,6 +82,14 @@ class Watch:
         elif j["failure"]:
             self.goal_held = False
         return j
+
+
+def _mode_features(frames: np.ndarray) -> np.ndarray:
+    """Mode features of recorded oracle frames as mode discovery reads an exploration: the
+    mean of its half-overlapping windows (of one window's frames, that window's features)."""
+    from manigraph.pipeline.learn import MODE_STRIDE, MODE_WINDOW
+
+    return window_features(frames, MODE_WINDOW, MODE_STRIDE).mean(axis=0)
 
 
 #: How goal detection judges a skill's outcome (see GraphReplay).
@@ -381,11 +383,8 @@ class GraphReplay:
         recovery's probe is: the policy's grip and pushing left the tool sitting anew in the
         hand, which the electrodes read (the twists that loosened the screw after a retried
         landing read novel by one finger's peak electrode)."""
-        from manigraph.pipeline.learn import MODE_STRIDE, MODE_WINDOW
-
         first, last = explore(episode, rotations=explores_rotations(episode.config))
-        frames = episode.oracle_frames(first, last)
-        x = window_features(frames, MODE_WINDOW, MODE_STRIDE).mean(axis=0)
+        x = _mode_features(episode.oracle_frames(first, last))
         features = WORLD_CONTACT_FEATURES if after_recovery else None
         return self._judge(watch, ps, x, features, "exploration")
 
@@ -451,7 +450,8 @@ class GraphReplay:
             # the cylinder elsewhere in the hand, and the placed cylinder's window read novel
             # by the electrodes alone (13.8 and 17.7 sd on two fingers; on the world contact
             # within its envelope) after 3 of 10 recoveries that ground truth had succeed.
-            frames = np.asarray(watch.last_frames)
-            x = window_features(frames, len(frames), 1).mean(axis=0)
+            from manigraph.pipeline.learn import MODE_WINDOW
+
+            x = _mode_features(episode.oracle_frames(episode.frames - MODE_WINDOW))
             return self._judge(watch, ps, x, WORLD_CONTACT_FEATURES, "window")
         return watch.reached, novel  # the oracle's verdict, acted on only with goal detection

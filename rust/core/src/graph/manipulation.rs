@@ -186,11 +186,7 @@ impl ManipulationGraph {
     /// grasp, the held object's contact with the world tells the outcome, the electrodes no
     /// longer do.
     pub fn judge_on(&self, skill: usize, features: &[f64], subset: &[usize]) -> Result<Outcome> {
-        let own = self.own_modes(skill)?;
-        let verdict = self
-            .exploration_detector
-            .classify_among_on(features, &own, subset)?;
-        Ok(self.outcome(skill, verdict))
+        self.judge_by_on(&self.exploration_detector, skill, features, subset)
     }
 
     /// [`Self::judge_on`] by the window detector: a skill's last window after a recovery, as
@@ -202,8 +198,18 @@ impl ManipulationGraph {
         features: &[f64],
         subset: &[usize],
     ) -> Result<Outcome> {
+        self.judge_by_on(&self.detector, skill, features, subset)
+    }
+
+    fn judge_by_on(
+        &self,
+        detector: &ModeDetector,
+        skill: usize,
+        features: &[f64],
+        subset: &[usize],
+    ) -> Result<Outcome> {
         let own = self.own_modes(skill)?;
-        let verdict = self.detector.classify_among_on(features, &own, subset)?;
+        let verdict = detector.classify_among_on(features, &own, subset)?;
         Ok(self.outcome(skill, verdict))
     }
 

@@ -212,6 +212,30 @@ fn set_isolated_apart(
     Ok((next, labels, inner.eigenvalues))
 }
 
+/// Per mode of `labels`, how many of `skill`'s nominal explorations it holds.
+fn nominal_counts(
+    k: usize,
+    labels: &[usize],
+    explorations: &[Exploration],
+    skill: usize,
+) -> Vec<usize> {
+    let mut nominal = vec![0usize; k];
+    for (e, &l) in explorations.iter().zip(labels) {
+        if e.skill == skill && e.nominal {
+            nominal[l] += 1;
+        }
+    }
+    nominal
+}
+
+/// The mode among `candidates` holding most of the `nominal` counts (ties to the lower id;
+/// none holding any: None).
+fn most_of(nominal: &[usize], candidates: impl Iterator<Item = usize>) -> Option<usize> {
+    candidates
+        .filter(|&m| nominal[m] > 0)
+        .max_by(|&a, &b| nominal[a].cmp(&nominal[b]).then(b.cmp(&a)))
+}
+
 /// The mode of `labels` holding most of `skill`'s nominal explorations (ties to the lower id).
 fn most_nominal(
     k: usize,
@@ -219,15 +243,7 @@ fn most_nominal(
     explorations: &[Exploration],
     skill: usize,
 ) -> Option<usize> {
-    let mut nominal = vec![0usize; k];
-    for (e, &l) in explorations.iter().zip(labels) {
-        if e.skill == skill && e.nominal {
-            nominal[l] += 1;
-        }
-    }
-    (0..k)
-        .filter(|&m| nominal[m] > 0)
-        .max_by(|&a, &b| nominal[a].cmp(&nominal[b]).then(b.cmp(&a)))
+    most_of(&nominal_counts(k, labels, explorations, skill), 0..k)
 }
 
 /// A cluster made only of one skill's nominal explorations is a variant of that skill's
@@ -270,17 +286,11 @@ fn merge_nominal_splits(
             if nominal_only[own] != Some(s) {
                 return Some(own);
             }
-            let mut nominal = vec![0usize; k];
-            for (e, &l) in explorations.iter().zip(&labels) {
-                if e.skill == s && e.nominal {
-                    nominal[l] += 1;
-                }
-            }
+            // Another skill's success mode holding the rest of this skill's nominal ones.
+            let nominal = nominal_counts(k, &labels, explorations, s);
             let shared = (0..k)
-                .filter(|&b| b != own && nominal[b] > 0)
-                .filter(|&b| (0..n_skills).any(|t| t != s && success[t] == Some(b)))
-                .max_by(|&a, &b| nominal[a].cmp(&nominal[b]).then(b.cmp(&a)));
-            Some(shared.unwrap_or(own))
+                .filter(|&b| b != own && (0..n_skills).any(|t| t != s && success[t] == Some(b)));
+            Some(most_of(&nominal, shared).unwrap_or(own))
         })
         .collect();
     // A home is its own target (the skill's own success mode, or one holding other skills'
