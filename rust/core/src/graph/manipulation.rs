@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 
-use super::modes::{Mode, ModeDetector, ModeKind, ModeSet, Verdict};
+use super::modes::{MIN_CONFIDENCE, Mode, ModeDetector, ModeKind, ModeSet, Verdict};
 use super::skill::SkillGraph;
 
 /// The exploration detector's variance is at least this share of the window detector's
@@ -184,7 +184,8 @@ impl ManipulationGraph {
     /// [`Self::judge`] on the features `subset` only (as
     /// [`ModeDetector::classify_on`]): after a recovery whose grip and pushing changed the
     /// grasp, the held object's contact with the world tells the outcome, the electrodes no
-    /// longer do.
+    /// longer do, except between modes the world contact leaves open (posterior below
+    /// [`MIN_CONFIDENCE`]; [`ModeDetector::classify_among_on_resolving`]).
     pub fn judge_on(&self, skill: usize, features: &[f64], subset: &[usize]) -> Result<Outcome> {
         self.judge_by_on(&self.exploration_detector, skill, features, subset)
     }
@@ -209,7 +210,8 @@ impl ManipulationGraph {
         subset: &[usize],
     ) -> Result<Outcome> {
         let own = self.own_modes(skill)?;
-        let verdict = detector.classify_among_on(features, &own, subset)?;
+        let verdict =
+            detector.classify_among_on_resolving(features, &own, subset, MIN_CONFIDENCE)?;
         Ok(self.outcome(skill, verdict))
     }
 

@@ -9,8 +9,8 @@ mod skill;
 pub use document::{Document, FORMAT, SCHEMA_VERSION, load, save};
 pub use manipulation::{ManipulationGraph, Outcome};
 pub use modes::{
-    Exploration, Mode, ModeDetector, ModeKind, ModeModel, ModeOptions, ModeSet, NOVELTY_MARGIN,
-    Verdict, discover_modes, min_novelty_threshold,
+    Exploration, MIN_CONFIDENCE, Mode, ModeDetector, ModeKind, ModeModel, ModeOptions, ModeSet,
+    NOVELTY_MARGIN, Verdict, discover_modes, min_novelty_threshold,
 };
 pub use skill::{
     Pose, Segment, SkillEdge, SkillGraph, SkillGraphOptions, SkillNode, segments_from_changepoints,

@@ -466,6 +466,10 @@ pub fn min_novelty_threshold(dim: usize) -> f64 {
     let a = 2.0 / (9.0 * k);
     (1.0 - a + Z_99 * a.sqrt()).powi(3)
 }
+/// The posterior a verdict needs to be sure of its mode: the oracle's default
+/// `min_confidence`, and what a skill's judge on some features asks of them before the others
+/// decide ([`ModeDetector::classify_among_on_resolving`]).
+pub const MIN_CONFIDENCE: f64 = 0.6;
 pub const ENVELOPE_MARGIN: f64 = 2.0;
 /// Standard deviations (of the pooled variance) any mode's envelope allows at least.
 pub const MIN_FEATURE_LIMIT: f64 = 3.0;
@@ -642,6 +646,49 @@ impl ModeDetector {
             ));
         }
         let (d, log_lik) = self.scores_among(x, modes, subset.iter().copied())?;
+        self.verdict(&d, &log_lik, |m| {
+            subset
+                .iter()
+                .any(|&j| deviation(m, x, j) > m.feature_limits[j])
+        })
+    }
+
+    /// [`Self::classify_among_on`], with the other features deciding what `subset` leaves
+    /// open. Where the posterior on `subset` names no mode with `min_confidence`, the fewest
+    /// modes that together hold that much of it are the candidates (`subset` is that sure the
+    /// state is one of them), and the posterior on all features chooses among them; novelty is
+    /// still tested on `subset` only, against the mode chosen. A grasp's lift holding the
+    /// cylinder by its edge, with two fingers, carries the weight as one holding it with three
+    /// does (the wrist reads them alike, posterior 0.52), while the fingertips differ by 13 sd;
+    /// a pinch retried elsewhere on the cylinder moves its electrodes a few sd from the
+    /// demonstrated ones, so they decide between modes but are no test of novelty.
+    pub fn classify_among_on_resolving(
+        &self,
+        x: &[f64],
+        modes: &[usize],
+        subset: &[usize],
+        min_confidence: f64,
+    ) -> Result<Verdict> {
+        let verdict = self.classify_among_on(x, modes, subset)?;
+        if verdict.novel || verdict.confidence >= min_confidence {
+            return Ok(verdict);
+        }
+        let (_, log_lik) = self.scores_among(x, modes, subset.iter().copied())?;
+        let best = log_lik.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let weight: Vec<f64> = log_lik.iter().map(|l| (l - best).exp()).collect();
+        let total: f64 = weight.iter().sum();
+        let mut order: Vec<usize> = (0..weight.len()).collect();
+        order.sort_by(|&a, &b| weight[b].total_cmp(&weight[a]));
+        let mut candidates = Vec::new();
+        let mut held = 0.0;
+        for k in order {
+            if held >= min_confidence * total {
+                break;
+            }
+            held += weight[k];
+            candidates.push(self.models[k].mode);
+        }
+        let (d, log_lik) = self.scores_among(x, &candidates, 0..self.dim)?;
         self.verdict(&d, &log_lik, |m| {
             subset
                 .iter()
@@ -957,6 +1004,56 @@ mod tests {
             det.classify_among_on(&x, &[0], &[]),
             Err(Error::Empty { .. })
         ));
+    }
+
+    /// Two modes alike on the judged features (a lift holding the cylinder with two fingers
+    /// or with three: the same weight at the wrist) are told apart by the others, which only
+    /// choose: a signal a few sd off the chosen mode there is still that mode, not novel.
+    #[test]
+    fn the_other_features_decide_what_the_subset_leaves_open() {
+        let mut rng = SplitMix64::new(9);
+        let mut centre = [0.0; 11];
+        let mut f = cloud(&centre, 20, &mut rng);
+        centre[6] = 5.0; // mode 1: like mode 0 but for feature 6
+        f.extend(cloud(&centre, 20, &mut rng));
+        centre = [0.0; 11];
+        centre[0] = 5.0; // mode 2: apart on the judged features
+        f.extend(cloud(&centre, 20, &mut rng));
+        let labels: Vec<usize> = (0..60).map(|i| i / 20).collect();
+        let det = ModeDetector::fit(&f, 11, &labels).unwrap();
+        let sd = det.models[0].variance[6].sqrt();
+        let subset = [0, 1, 2, 3, 10];
+        let mut x = [0.0; 11];
+        x[6] = 6.0 * sd; // beyond mode 0's envelope on feature 6
+        let open = det.classify_on(&x, &subset).unwrap();
+        assert!(open.confidence < MIN_CONFIDENCE, "{open:?}");
+        assert!(det.classify(&x).unwrap().novel);
+        let v = det
+            .classify_among_on_resolving(&x, &[], &subset, MIN_CONFIDENCE)
+            .unwrap();
+        assert_eq!(v.mode, Some(0), "{v:?}");
+        assert!(v.confidence > 0.99, "{v:?}");
+        x[6] = 5.0 - 2.0 * sd;
+        let v = det
+            .classify_among_on_resolving(&x, &[], &subset, MIN_CONFIDENCE)
+            .unwrap();
+        assert_eq!(v.mode, Some(1), "{v:?}");
+        // Among mode 0 and 2 only, the subset is sure already: the same as classify_among_on.
+        assert_eq!(
+            det.classify_among_on_resolving(&x, &[0, 2], &subset, MIN_CONFIDENCE)
+                .unwrap(),
+            det.classify_among_on(&x, &[0, 2], &subset).unwrap()
+        );
+        // Novel on the subset stays novel, whatever the other features say.
+        x[10] = 10.0 * sd;
+        let v = det
+            .classify_among_on_resolving(&x, &[], &subset, MIN_CONFIDENCE)
+            .unwrap();
+        assert!(v.novel && v.mode.is_none(), "{v:?}");
+        assert!(
+            det.classify_among_on_resolving(&x, &[3], &subset, MIN_CONFIDENCE)
+                .is_err()
+        );
     }
 
     #[test]

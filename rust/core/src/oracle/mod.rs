@@ -25,8 +25,9 @@
 //! in one of the next skill's failure modes. The oracle classifies the exploration as mode
 //! discovery saw them (the mean of their window features, on the features of the object's
 //! contact with the world, [`features::WORLD_CONTACT_FEATURES`], by the detector
-//! [`OracleConfig::probe_detector`] names) and pays the success only when it shows the
-//! expected success mode; otherwise
+//! [`OracleConfig::probe_detector`] names; where those leave modes open, the fingertips choose
+//! among them: [`crate::graph::ModeDetector::classify_among_on_resolving`]) and pays the
+//! success only when it shows the expected success mode; otherwise
 //! the exploration's mode is entered (a failure, or novel). A rejected success is asked about
 //! again only after another mode was entered in between.
 //!
@@ -49,7 +50,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::bocpd::{Bocpd, BocpdOptions, NormalGammaModel, NormalGammaPrior};
 use crate::error::{Error, Result};
-use crate::graph::ManipulationGraph;
+use crate::graph::{MIN_CONFIDENCE, ManipulationGraph};
 
 use features::{DESCRIPTOR_DIM, FEATURE_DIM, FRAME_DIM, Window, check_frames, descriptor};
 
@@ -136,7 +137,7 @@ impl Default for OracleConfig {
         Self {
             window: 20,
             confirm: 5,
-            min_confidence: 0.6,
+            min_confidence: MIN_CONFIDENCE,
             hazard: 1.0 / 250.0,
             force_limit: 25.0,
             termination: Termination::Goal,
@@ -674,7 +675,12 @@ impl Oracle {
             ProbeDetector::Window => &self.graph.detector,
             ProbeDetector::Exploration => &self.graph.exploration_detector,
         };
-        let verdict = detector.classify_on(&x, &features::WORLD_CONTACT_FEATURES)?;
+        let verdict = detector.classify_among_on_resolving(
+            &x,
+            &[],
+            &features::WORLD_CONTACT_FEATURES,
+            self.config.min_confidence,
+        )?;
         let w = self.config.weights;
         let mut terms = RewardTerms::default();
         let (mut success, mut failure, mut terminated) = (false, false, false);
