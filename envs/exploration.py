@@ -164,6 +164,17 @@ def _shows_nothing_further(graph, skill: int, rest: list) -> bool:
     return mode is not None and mode in graph.failure_modes(rest[0].skill)
 
 
+def _is_a_failure_of(graph, pending: int, skill: int) -> bool:
+    """Whether ``skill``'s success mode is also a failure mode of ``pending``: running it would
+    show nothing of ``pending`` (the release's empty hand on the table is also how a place
+    that lost the cylinder ends; probed by the release, learned retries of the place were
+    confirmed with the cylinder tipped or astray)."""
+    if graph is None:
+        return False
+    mode = graph.success_mode(skill)
+    return mode is not None and mode in graph.failure_modes(pending)
+
+
 def confirm_by_probe(
     oracle,
     index: int,
@@ -186,8 +197,10 @@ def confirm_by_probe(
     mode is also a failure mode of the skill after it shows nothing that skill needs (the
     unscrew's 0.2 s turn leaves the blade as a failed insert does, wherever along the slot it
     sits): the probe runs the skill after it too, and so on, and the last one's success is
-    what confirms. Otherwise the explorations run here, in ``posture`` (the skill's
-    grip, force and orientation, see :meth:`~manigraph.envs.driver.Driver.skill_posture`).
+    what confirms; a next skill whose success mode is a failure mode of the pending one is not
+    run (its success would confirm that failure). Otherwise the explorations run here, in
+    ``posture`` (the skill's grip, force and orientation, see
+    :meth:`~manigraph.envs.driver.Driver.skill_posture`).
     The probe's reward terms are added to the step's and its verdicts replace the step's.
     Returns ``judgement``, updated in place.
     """
@@ -200,6 +213,8 @@ def confirm_by_probe(
     at = next((k for k, p in enumerate(steps) if p.skill == pending), len(steps))
     while at + 1 < len(steps):
         this, after = steps[at], steps[at + 1]
+        if _is_a_failure_of(graph, pending, after.skill):
+            break
         travel = after.target - this.target
         motion = Motion(
             f"confirm_{after.skill}", episode.controller.pose + travel, after.duration, after.grip

@@ -653,15 +653,16 @@ impl ModeDetector {
         })
     }
 
-    /// [`Self::classify_among_on`], with the other features deciding what `subset` leaves
-    /// open. Where the posterior on `subset` names no mode with `min_confidence`, the fewest
-    /// modes that together hold that much of it are the candidates (`subset` is that sure the
-    /// state is one of them), and the posterior on all features chooses among them; novelty is
-    /// still tested on `subset` only, against the mode chosen. A grasp's lift holding the
-    /// cylinder by its edge, with two fingers, carries the weight as one holding it with three
-    /// does (the wrist reads them alike, posterior 0.52), while the fingertips differ by 13 sd;
-    /// a pinch retried elsewhere on the cylinder moves its electrodes a few sd from the
-    /// demonstrated ones, so they decide between modes but are no test of novelty.
+    /// [`Self::classify_among_on`], with all features deciding what `subset` leaves open.
+    /// Where the posterior on `subset` names no mode with `min_confidence`, the fewest modes
+    /// that together hold that much of it are the candidates (`subset` is that sure the state
+    /// is one of them), and the verdict is [`Self::classify_among`] them, on all features with
+    /// both novelty tests. A grasp's lift holding the cylinder by its edge, with two fingers,
+    /// carries the weight as one holding it with three does (the wrist reads them alike,
+    /// posterior 0.52), while the fingertips differ by 13 sd. Novelty on `subset` alone let a
+    /// learned retry be paid for a grip like neither (one finger's electrodes 8 sd off the
+    /// lift's success, the cylinder then lost): PPO found it and was confirmed in 20 of 20
+    /// failure starts that ground truth had all fail.
     pub fn classify_among_on_resolving(
         &self,
         x: &[f64],
@@ -688,12 +689,7 @@ impl ModeDetector {
             held += weight[k];
             candidates.push(self.models[k].mode);
         }
-        let (d, log_lik) = self.scores_among(x, &candidates, 0..self.dim)?;
-        self.verdict(&d, &log_lik, |m| {
-            subset
-                .iter()
-                .any(|&j| deviation(m, x, j) > m.feature_limits[j])
-        })
+        self.classify_among(x, &candidates)
     }
 
     fn check_signal(&self, x: &[f64]) -> Result<()> {
@@ -1007,8 +1003,8 @@ mod tests {
     }
 
     /// Two modes alike on the judged features (a lift holding the cylinder with two fingers
-    /// or with three: the same weight at the wrist) are told apart by the others, which only
-    /// choose: a signal a few sd off the chosen mode there is still that mode, not novel.
+    /// or with three: the same weight at the wrist) are told apart by the others; a signal
+    /// like neither of them there is novel.
     #[test]
     fn the_other_features_decide_what_the_subset_leaves_open() {
         let mut rng = SplitMix64::new(9);
@@ -1024,15 +1020,21 @@ mod tests {
         let sd = det.models[0].variance[6].sqrt();
         let subset = [0, 1, 2, 3, 10];
         let mut x = [0.0; 11];
-        x[6] = 6.0 * sd; // beyond mode 0's envelope on feature 6
+        x[6] = 2.0 * sd;
         let open = det.classify_on(&x, &subset).unwrap();
         assert!(open.confidence < MIN_CONFIDENCE, "{open:?}");
-        assert!(det.classify(&x).unwrap().novel);
         let v = det
             .classify_among_on_resolving(&x, &[], &subset, MIN_CONFIDENCE)
             .unwrap();
         assert_eq!(v.mode, Some(0), "{v:?}");
         assert!(v.confidence > 0.99, "{v:?}");
+        // Like neither (beyond mode 0's envelope on feature 6): novel, not the nearer one.
+        x[6] = 8.0 * sd;
+        let v = det
+            .classify_among_on_resolving(&x, &[], &subset, MIN_CONFIDENCE)
+            .unwrap();
+        assert!(v.novel && v.mode.is_none() && v.nearest == 0, "{v:?}");
+        assert!(!det.classify_on(&x, &subset).unwrap().novel);
         x[6] = 5.0 - 2.0 * sd;
         let v = det
             .classify_among_on_resolving(&x, &[], &subset, MIN_CONFIDENCE)
