@@ -168,7 +168,7 @@ def _is_a_failure_of(graph, pending: int, skill: int) -> bool:
     """Whether ``skill``'s success mode is also a failure mode of ``pending``: running it would
     show nothing of ``pending`` (the release's empty hand on the table is also how a place
     that lost the cylinder ends; probed by the release, learned retries of the place were
-    confirmed with the cylinder tipped or astray)."""
+    confirmed where ground truth had the task fail)."""
     if graph is None:
         return False
     mode = graph.success_mode(skill)

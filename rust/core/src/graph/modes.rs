@@ -661,8 +661,8 @@ impl ModeDetector {
     /// carries the weight as one holding it with three does (the wrist reads them alike,
     /// posterior 0.52), while the fingertips differ by 13 sd. Novelty on `subset` alone let a
     /// learned retry be paid for a grip like neither (one finger's electrodes 8 sd off the
-    /// lift's success, the cylinder then lost): PPO found it and was confirmed in 20 of 20
-    /// failure starts that ground truth had all fail.
+    /// lift's success): with it among other ways, PPO was confirmed in 20 of 20 failure starts
+    /// that ground truth had all fail.
     pub fn classify_among_on_resolving(
         &self,
         x: &[f64],
