@@ -156,23 +156,12 @@ def _press_as_demonstrated(episode: Episode, skill, travel: np.ndarray) -> None:
     episode.run(motion, lambda f: _too_hard(f) or float(f.ft[:3] @ along) >= press)
 
 
-def _shows_nothing_further(graph, skill: int, rest: list) -> bool:
-    """Whether ``skill``'s success mode is also a failure mode of the next skill in ``rest``."""
-    if graph is None or not rest:
-        return False
-    mode = graph.success_mode(skill)
-    return mode is not None and mode in graph.failure_modes(rest[0].skill)
-
-
-def _is_a_failure_of(graph, pending: int, skill: int) -> bool:
-    """Whether ``skill``'s success mode is also a failure mode of ``pending``: running it would
-    show nothing of ``pending`` (the release's empty hand on the table is also how a place
-    that lost the cylinder ends; probed by the release, learned retries of the place were
-    confirmed where ground truth had the task fail)."""
+def _success_fails(graph, skill: int, other: int) -> bool:
+    """Whether ``skill``'s success mode is also a failure mode of skill ``other``."""
     if graph is None:
         return False
     mode = graph.success_mode(skill)
-    return mode is not None and mode in graph.failure_modes(pending)
+    return mode is not None and mode in graph.failure_modes(other)
 
 
 def confirm_by_probe(
@@ -213,7 +202,10 @@ def confirm_by_probe(
     at = next((k for k, p in enumerate(steps) if p.skill == pending), len(steps))
     while at + 1 < len(steps):
         this, after = steps[at], steps[at + 1]
-        if _is_a_failure_of(graph, pending, after.skill):
+        # Its success would show nothing of the pending skill: the release's empty hand on
+        # the table is also how a place that lost the cylinder ends (probed by the release,
+        # learned retries of the place were confirmed where ground truth had the task fail).
+        if _success_fails(graph, after.skill, pending):
             break
         travel = after.target - this.target
         motion = Motion(
@@ -222,7 +214,8 @@ def confirm_by_probe(
         episode.run(motion, _too_hard)
         _press_as_demonstrated(episode, after, travel[:3])
         shown, posture, at = after.skill, None, at + 1
-        if not _shows_nothing_further(graph, after.skill, steps[at + 1 :]):
+        rest = steps[at + 1 :]
+        if not rest or not _success_fails(graph, after.skill, rest[0].skill):
             break
         # As mode discovery went on: after the explorations of this skill.
         explore(episode, rotations=rotations)

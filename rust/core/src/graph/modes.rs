@@ -576,8 +576,7 @@ impl ModeDetector {
     /// ordered by mode id; `x` must have `dim` finite values (checked by [`Self::classify`]).
     pub fn posterior(&self, x: &[f64]) -> Vec<f64> {
         let (_, log_lik) = self.scores(x, 0..self.dim);
-        let best = log_lik.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let mut p: Vec<f64> = log_lik.iter().map(|l| (l - best).exp()).collect();
+        let mut p = relative_likelihoods(&log_lik);
         let z: f64 = p.iter().sum();
         p.iter_mut().for_each(|v| *v /= z);
         let mut out = vec![0.0; p.len()];
@@ -626,6 +625,16 @@ impl ModeDetector {
         modes: &[usize],
         subset: &[usize],
     ) -> Result<Verdict> {
+        Ok(self.scored_among_on(x, modes, subset)?.0)
+    }
+
+    /// [`Self::classify_among_on`]'s verdict with the log-likelihoods per model it came from.
+    fn scored_among_on(
+        &self,
+        x: &[f64],
+        modes: &[usize],
+        subset: &[usize],
+    ) -> Result<(Verdict, Vec<f64>)> {
         self.check_signal(x)?;
         if subset.is_empty() {
             // On no features every mode is at distance 0: the first would always be named.
@@ -646,11 +655,12 @@ impl ModeDetector {
             ));
         }
         let (d, log_lik) = self.scores_among(x, modes, subset.iter().copied())?;
-        self.verdict(&d, &log_lik, |m| {
+        let verdict = self.verdict(&d, &log_lik, |m| {
             subset
                 .iter()
                 .any(|&j| deviation(m, x, j) > m.feature_limits[j])
-        })
+        })?;
+        Ok((verdict, log_lik))
     }
 
     /// [`Self::classify_among_on`], with all features deciding what `subset` leaves open.
@@ -670,13 +680,11 @@ impl ModeDetector {
         subset: &[usize],
         min_confidence: f64,
     ) -> Result<Verdict> {
-        let verdict = self.classify_among_on(x, modes, subset)?;
+        let (verdict, log_lik) = self.scored_among_on(x, modes, subset)?;
         if verdict.novel || verdict.confidence >= min_confidence {
             return Ok(verdict);
         }
-        let (_, log_lik) = self.scores_among(x, modes, subset.iter().copied())?;
-        let best = log_lik.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let weight: Vec<f64> = log_lik.iter().map(|l| (l - best).exp()).collect();
+        let weight = relative_likelihoods(&log_lik);
         let total: f64 = weight.iter().sum();
         let mut order: Vec<usize> = (0..weight.len()).collect();
         order.sort_by(|&a, &b| weight[b].total_cmp(&weight[a]));
@@ -716,9 +724,8 @@ impl ModeDetector {
                 name: "detector".into(),
                 what: "the set of modes".into(),
             })?;
-        let best = log_lik.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let z: f64 = log_lik.iter().map(|l| (l - best).exp()).sum();
-        let confidence = (log_lik[nearest] - best).exp() / z;
+        let weight = relative_likelihoods(log_lik);
+        let confidence = weight[nearest] / weight.iter().sum::<f64>();
         let novel = novel_for(&self.models[nearest]);
         Ok(Verdict {
             mode: (!novel).then_some(self.models[nearest].mode),
@@ -774,6 +781,13 @@ impl ModeDetector {
         }
         Ok((d, log_lik))
     }
+}
+
+/// Likelihoods relative to the largest (`exp(l - max)`), from log-likelihoods: a posterior
+/// once normalised (equal priors), without overflow.
+fn relative_likelihoods(log_lik: &[f64]) -> Vec<f64> {
+    let best = log_lik.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    log_lik.iter().map(|l| (l - best).exp()).collect()
 }
 
 /// Standardised deviation of feature `j` of `x` from the mode's mean.
