@@ -756,12 +756,33 @@ mod tests {
 
     /// A raw frame of a contact state `level` (0: free, 1: light contact, 2: pressed hard).
     fn frame(level: f64, rng: &mut SplitMix64) -> Vec<f64> {
-        let mut f = vec![0.0; FRAME_DIM];
-        f[2] = -4.0 * level + 0.1 * (rng.next_f64() - 0.5);
-        for k in 0..FINGERS * ELECTRODES_PER_FINGER {
-            f[FT_DIM + k] = 20.0 * level + (rng.next_f64() - 0.5);
+        frame_of(Contact::both(level), rng)
+    }
+
+    /// A contact state: the world's (wrench and height) and the fingertips' levels, which
+    /// differ where the hand holds the object another way (by its edge) under the same load.
+    #[derive(Clone, Copy)]
+    struct Contact {
+        world: f64,
+        fingers: f64,
+    }
+
+    impl Contact {
+        fn both(level: f64) -> Self {
+            Contact {
+                world: level,
+                fingers: level,
+            }
         }
-        f[FRAME_DIM - 1] = 0.1 - 0.01 * level;
+    }
+
+    fn frame_of(c: Contact, rng: &mut SplitMix64) -> Vec<f64> {
+        let mut f = vec![0.0; FRAME_DIM];
+        f[2] = -4.0 * c.world + 0.1 * (rng.next_f64() - 0.5);
+        for k in 0..FINGERS * ELECTRODES_PER_FINGER {
+            f[FT_DIM + k] = 20.0 * c.fingers + (rng.next_f64() - 0.5);
+        }
+        f[FRAME_DIM - 1] = 0.1 - 0.01 * c.world;
         f
     }
 
@@ -773,13 +794,23 @@ mod tests {
 
     /// [`graph`] with the contact level a perturbed reach ends in.
     fn graph_with(reach_failure: f64) -> ManipulationGraph {
-        chain(&[1.0, 2.0], &[(1, 1.0), (0, reach_failure)], 2)
+        chain(&[1.0, 2.0], &[(1, 1.0), (0, reach_failure)])
     }
 
     /// A chain of skills, skill `i`'s demonstrated segments ending 0.1 m lower than skill
     /// `i - 1`'s and its nominal explorations at contact level `nominal[i]`; `perturbed` lists
-    /// (skill, level) of failed explorations; `n_modes` modes are discovered.
-    fn chain(nominal: &[f64], perturbed: &[(usize, f64)], n_modes: usize) -> ManipulationGraph {
+    /// (skill, level) of failed explorations.
+    fn chain(nominal: &[f64], perturbed: &[(usize, f64)]) -> ManipulationGraph {
+        let nominal: Vec<Contact> = nominal.iter().map(|&l| Contact::both(l)).collect();
+        let perturbed: Vec<(usize, Contact)> = perturbed
+            .iter()
+            .map(|&(i, l)| (i, Contact::both(l)))
+            .collect();
+        chain_of(&nominal, &perturbed)
+    }
+
+    /// [`chain`] with the world's and the fingertips' levels given apart.
+    fn chain_of(nominal: &[Contact], perturbed: &[(usize, Contact)]) -> ManipulationGraph {
         let mut segs = Vec::new();
         for demo in 0..6 {
             for i in 0..nominal.len() {
@@ -820,9 +851,9 @@ mod tests {
             .enumerate()
             .map(|(i, l)| (id[i], *l, true))
             .chain(perturbed.iter().map(|&(i, l)| (id[i], l, false)));
-        for (skill, level, nominal) in runs {
+        for (skill, contact, nominal) in runs {
             for _ in 0..8 {
-                let frames: Vec<f64> = (0..40).flat_map(|_| frame(level, &mut rng)).collect();
+                let frames: Vec<f64> = (0..40).flat_map(|_| frame_of(contact, &mut rng)).collect();
                 let f = window_features(&frames, 20, 20).unwrap();
                 for row in f.chunks(FEATURE_DIM) {
                     feats.extend_from_slice(row);
@@ -830,8 +861,9 @@ mod tests {
                 }
             }
         }
+        let n_skills = nominal.len();
         let modes =
-            discover_modes(&feats, FEATURE_DIM, &ex, n_modes, &ModeOptions::default()).unwrap();
+            discover_modes(&feats, FEATURE_DIM, &ex, n_skills, &ModeOptions::default()).unwrap();
         ManipulationGraph::new(skills, modes, &feats, FEATURE_DIM).unwrap()
     }
 
@@ -840,6 +872,10 @@ mod tests {
             .iter()
             .flat_map(|l| (0..frames).flat_map(|_| frame(*l, rng)).collect::<Vec<_>>())
             .collect()
+    }
+
+    fn frames_of(c: Contact, frames: usize, rng: &mut SplitMix64) -> Vec<f64> {
+        (0..frames).flat_map(|_| frame_of(c, rng)).collect()
     }
 
     #[test]
@@ -947,7 +983,7 @@ mod tests {
         // Four skills; a perturbed third one ends where the fourth one succeeds (the grasp's
         // lift that drops the cylinder, the retreat that leaves it). From the second skill,
         // that state must not read as having skipped ahead to the fourth's success.
-        let g = chain(&[1.0, 2.0, 3.0, 0.0], &[(2, 0.0)], 4);
+        let g = chain(&[1.0, 2.0, 3.0, 0.0], &[(2, 0.0)]);
         let order = chain_order(&g, 4);
         let dropped = g.success_mode[order[3]].unwrap();
         assert!(g.failure_modes[order[2]].contains(&dropped));
@@ -967,7 +1003,7 @@ mod tests {
     fn skipping_ahead_never_lands_in_the_success_of_an_earlier_skill() {
         // Free, pressed, free again (the grasp's reach, pinch, release): from the press, the
         // hand let go reads as the release's success, but it is where the task began.
-        let g = chain(&[0.0, 2.0, 0.0], &[(1, 1.0)], 3);
+        let g = chain(&[0.0, 2.0, 0.0], &[(1, 1.0)]);
         let order = chain_order(&g, 3);
         let free = g.success_mode[order[0]].unwrap();
         assert_eq!(g.success_mode[order[2]], Some(free));
@@ -1132,5 +1168,61 @@ mod tests {
             .confirm(0, &batch(&[2.0], 40, &mut rng), Some(goal))
             .unwrap();
         assert!(j.success && j.terminated && j.skill == goal);
+    }
+
+    #[test]
+    fn the_fingertips_decide_a_probe_the_world_contact_cannot() {
+        // The press's failure loads the world as its success does, the fingertips lighter
+        // (the grasp's lift holding the cylinder by its edge on two fingers).
+        let pressed = Contact::both(2.0);
+        let by_the_edge = Contact {
+            world: 2.0,
+            fingers: 0.5,
+        };
+        let g = chain_of(&[Contact::both(1.0), pressed], &[(1, by_the_edge)]);
+        let press = g.goal_skill;
+        let success = g.success_mode[press].unwrap();
+        let mut rng = SplitMix64::new(17);
+        let probe = |c: Contact, rng: &mut SplitMix64| {
+            // As `confirm` reads an exploration: the mean of half-overlapping windows.
+            let f = window_features(&frames_of(c, 40, rng), 20, 10).unwrap();
+            let n = (f.len() / FEATURE_DIM) as f64;
+            let mut x = [0.0; FEATURE_DIM];
+            for row in f.chunks(FEATURE_DIM) {
+                for (xj, v) in x.iter_mut().zip(row) {
+                    *xj += v / n;
+                }
+            }
+            x
+        };
+        // The tie is there: on the world contact alone, no mode holds MIN_CONFIDENCE.
+        let on_world = g
+            .detector
+            .classify_on(&probe(pressed, &mut rng), &features::WORLD_CONTACT_FEATURES)
+            .unwrap();
+        assert!(on_world.confidence < MIN_CONFIDENCE, "{on_world:?}");
+        let edge = g
+            .detector
+            .classify(&probe(by_the_edge, &mut rng))
+            .unwrap()
+            .mode
+            .unwrap();
+        assert!(g.failure_modes[press].contains(&edge) && edge != success);
+
+        let config = OracleConfig {
+            termination: Termination::SkillSuccess,
+            verify: true,
+            ..OracleConfig::default()
+        };
+        for (probed, confirmed) in [(by_the_edge, false), (pressed, true)] {
+            let mut o = oracle_at(g.clone(), config, press);
+            assert!(step_until_verify(&mut o, 2.0, &mut rng));
+            let j = o
+                .confirm(0, &frames_of(probed, 40, &mut rng), None)
+                .unwrap();
+            assert_eq!(j.success, confirmed);
+            assert_eq!(j.terminated, confirmed);
+            assert_eq!(j.failure, !confirmed, "the edge hold is a known failure");
+        }
     }
 }
