@@ -15,7 +15,8 @@ Observation (``obs_dim(n_skills, n_modes)`` values, each clipped to [-10, 10]):
 desired force (per 5 N), ``[5]`` the grip change (per 2 mm), ``[6:9]`` wrist force and
 ``[9:12]`` wrist torque (per the task's ``wrist_units``: 10 N and 1 N m, for unscrewing 0.25 N
 and 0.025 N m), ``[12:18]`` per finger the mean and peak electrode response
-relative to the start of the episode (per 100 counts), then the oracle's belief over modes
+relative to where the agent took over (a corrective retry's: to the episode's first frames, see
+``envs.retry``; per 100 counts), then the oracle's belief over modes
 (``n_modes``) and its current skill, one-hot (``n_skills``).
 """
 
@@ -39,7 +40,8 @@ def obs_dim(n_skills: int, n_modes: int) -> int:
     return BASE_OBS + n_modes + n_skills
 
 
-def _electrode_descriptor(frames: np.ndarray) -> np.ndarray:
+def electrode_descriptor(frames: np.ndarray) -> np.ndarray:
+    """Per finger the mean and the peak electrode response, averaged over the frames (6,)."""
     e = frames[:, 6 : 6 + 3 * len(ELECTRODES)].reshape(len(frames), 3, len(ELECTRODES))
     return np.concatenate([e.mean(axis=2).mean(axis=0), e.max(axis=2).mean(axis=0)])
 
@@ -102,7 +104,7 @@ class Driver:
         }
 
     def observation(self, frames: np.ndarray, belief: np.ndarray, skill_onehot: np.ndarray):
-        desc = _electrode_descriptor(frames)
+        desc = electrode_descriptor(frames)
         if self.baseline is None:
             self.baseline = desc.copy()
         ft = frames[:, :6].mean(axis=0)

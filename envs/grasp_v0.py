@@ -24,16 +24,18 @@ class GraspEnv(OracleEnv):
     in [0, 10] N) and the fingers close or open by up to 2 mm (within 20 mm of the skill's
     grip). ``kind="retry"`` (``manigraph/<Task>Retry-v0``): one step is a corrective retry of
     the failed skill (``manigraph.envs.retry``): the hand lets go (the fingers the skill
-    closes), moves over the skill's start displaced by up to 30 mm in x and y, 10 mm in z and
-    0.3 rad in yaw, and runs the skill again with up to 2 N more force and 5 mm more or less
-    grip. An action outside the space raises :class:`~manigraph.envs.ActionError`.
+    closes), moves over the skill's start displaced by up to 30 mm along the pinch (x), 10 mm
+    across it (y) and in z and 0.1 rad in yaw (``GraspTask.retry_extents``), and runs the skill
+    again with up to 2 N more force and 5 mm more or less grip. An action outside the space
+    raises :class:`~manigraph.envs.ActionError`.
 
     ## Observation Space
     ``Box(-10, 10, (18 + n_modes + n_skills,), float32)``: commanded displacement (x, y, z per
     cm, yaw per 0.1 rad), desired force (per 5 N), grip change (per 2 mm), wrist force (per
     10 N) and torque (per N m), per finger the mean and peak electrode change (per 100
     counts), then the oracle's belief over the graph's modes and its current skill, one-hot
-    (for a retry: its displacement, force and grip change, and the signals at its end).
+    (for a retry: its displacement, force and grip change, and the signals at its end, the
+    electrodes relative to the hand before it touched anything).
     ``n_modes`` and ``n_skills`` come from the graph file.
 
     ## Rewards
@@ -64,7 +66,9 @@ class GraspEnv(OracleEnv):
     ``render_mode`` ("rgb_array").
 
     ## Version History
-    - v0: initial release; the retry kind added (same version: the other kinds unchanged).
+    - v0: initial release; the retry kind added (same version: the other kinds unchanged); the
+      retry's electrodes relative to the episode's first frames, no longer to the failure;
+      its extents 10 mm across the pinch and 0.1 rad (were 30 mm and 0.3 rad).
     """
 
     def __init__(

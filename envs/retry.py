@@ -14,9 +14,10 @@ retry from, as the signals of the failure tell it.
 Action (``ACTION_DIM`` = 6, each in [-1, 1]): the start's displacement x, y, z and its yaw,
 extra desired force along -z (none at or below 0) and the grip's change (more closing at 1,
 less at -1), each scaled by the task's :class:`~manigraph.envs.tasks.RetryExtents` (by
-default 30, 30, 10 mm and 0.3 rad, 2 N and 5 mm; unscrewing's are narrower: its blade has
-0.3 mm across the slot, and it lands on the head's top, so none up or down). One step is one
-retry: ``RETRY_ATTEMPTS`` (``envs.registration``) of them at most per episode.
+default 30, 30, 10 mm and 0.3 rad, 2 N and 5 mm; the grasp's are 10 mm across the pinch and
+0.1 rad, as wider ones swept the cylinder into the hand; unscrewing's are narrower still: its
+blade has 0.3 mm across the slot, and it lands on the head's top, so none up or down). One
+step is one retry: ``RETRY_ATTEMPTS`` (``envs.registration``) of them at most per episode.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from manigraph.envs.control import Motion
-from manigraph.envs.driver import Driver
+from manigraph.envs.driver import FRAMES_PER_STEP, Driver, electrode_descriptor
 from manigraph.envs.episodes import Episode
 
 #: Height above the higher of the failed end and the skill's start at which the hand moves over.
@@ -54,6 +55,12 @@ class RetryDriver(Driver):
         super().__init__(episode)
         self.retry_grip = np.asarray(skill.grip, dtype=float).copy()
         self.extents = episode.task.retry_extents
+        # The electrodes are reported relative to the episode's first frames (the hand before
+        # it touched anything), not to the failed state as a step-wise recovery's are: where
+        # the failed pinch touched the cylinder tells how far off it is (at the papers' sizes
+        # the fingers' responses give its offset to 0.12 mm, leave-one-out, of a 1.4 mm
+        # spread). Zeroed at the failure, they left the policy only the wrist.
+        self.baseline = electrode_descriptor(episode.oracle_frames(0, FRAMES_PER_STEP))
 
     def act(self, action: np.ndarray) -> np.ndarray:
         """One retry; returns its raw oracle frames (n, 64), from letting go to the hold."""

@@ -218,6 +218,11 @@ class GraspTask(Task):
     #: Letting go, moving ~2 cm along the pinch and pinching again: a sequence 2 mm steps
     #: explored at random hardly ever meet (PPO found none in 20,480 steps), one retry.
     recovery_kind = "retry"
+    #: Along the pinch as far as the default (the off-centre pinch is 19-24 mm off), across it
+    #: and turned less: a retry 23 mm across and 0.18 rad turned swept the cylinder into the
+    #: closing hand, which every contact state then read as a success, and the relative
+    #: replay carried it 2.4-9.3 cm from where it stood (PPO found it within 1,500 retries).
+    retry_extents = RetryExtents(displacement=(0.03, 0.01, 0.01), yaw=0.1)
     #: Extra finger closing force (N) of the squeeze at the top, over the pinch's 6, 3, 3 N.
     SQUEEZE = np.array([4.0, 2.0, 2.0])
     #: Pad normal force (N, all three fingers) above which the cylinder counts as squeezed

@@ -33,7 +33,7 @@ class UnscrewEnv(OracleEnv):
     0.25 N) and torque (per 0.025 N m: ``UnscrewTask.wrist_units``), per finger the mean and
     peak electrode change (per 100 counts), then the oracle's belief over the graph's modes and
     its current skill, one-hot (for a retry: its displacement, force and grip change, and the
-    signals at its end).
+    signals at its end, the electrodes relative to the hand's first frames).
     ``n_modes`` and ``n_skills`` come from the graph file.
 
     ## Rewards
@@ -72,7 +72,8 @@ class UnscrewEnv(OracleEnv):
       The wrist observed per 0.25 N and 0.025 N m (was 10 N, 1 N m); a retry's extents other
       than along the slot within the slot's play (were 1 mm across, 3 mm in z, 0.03 rad, 1 mm
       of grip). Ground truth counts the screw loose only turned the unscrewing way (by
-      more than 0.5 rad; it took either way before).
+      more than 0.5 rad; it took either way before). A retry's electrodes relative to the
+      episode's first frames, no longer to the failure.
     """
 
     def __init__(

@@ -234,15 +234,18 @@ def test_a_corrective_retry_displaced_along_the_pinch_recovers_an_off_centre_pin
     """The retry kind: one step lets go, moves over the pinch's start displaced by the action
     and pinches again. Displaced ~2 cm along the pinch (the cylinder is 19-24 mm off) the lift's
     probe confirms it with the cylinder up; the undisplaced retry (the papers' retry, without
-    its +1 N) fails at every one of its four attempts, then the episode is truncated."""
+    its +1 N) fails at every one of its four attempts, then the episode is truncated. The first
+    observation shows the failed pinch: one finger missed, the other two press the edge."""
     from manigraph.envs.registration import RETRY_ATTEMPTS
 
     env = gym.make("manigraph/GraspRetry-v0", failure_case="off_centre")
     assert env.spec.max_episode_steps == RETRY_ATTEMPTS
     along = np.array([0.7, 0, 0, 0, 0, 0], np.float32)  # 21 mm
     for seed in (0, 1):
-        _, info = env.reset(seed=seed)
+        obs, info = env.reset(seed=seed)
         assert info["failure_start"] and info["skill"] == 1  # the pinch failed
+        mean_electrodes = np.sort(obs[12:15])  # per finger, per 100 counts from the free hand
+        assert abs(mean_electrodes[0]) < 0.2 and mean_electrodes[1] > 1.0, obs[12:18]
         _, reward, terminated, truncated, info = env.step(along)
         state = env.unwrapped.episode.contact_state()
         assert terminated and info["oracle_success"] and reward > 4, f"seed {seed}"
