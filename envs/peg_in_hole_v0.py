@@ -31,7 +31,8 @@ class PegInHoleEnv(OracleEnv):
     cm, yaw per 0.1 rad), desired force (per 5 N), grip change (per 2 mm), wrist force (per
     10 N) and torque (per N m), per finger the mean and peak electrode change (per 100
     counts), then the oracle's belief over the graph's modes and its current skill, one-hot
-    (for a retry: its displacement, force and grip change, and the signals at its end).
+    (for a retry: its displacement, force and grip change, and the signals at its end, the
+    electrodes relative to the episode's first frames).
     ``n_modes`` and ``n_skills`` come from the graph file.
 
     ## Rewards
@@ -63,7 +64,8 @@ class PegInHoleEnv(OracleEnv):
     (m, 0.5e-3 to 2e-3).
 
     ## Version History
-    - v0: initial release; the retry kind added (same version: the other kinds unchanged).
+    - v0: initial release; the retry kind added (same version: the other kinds unchanged); the
+      retry's electrodes relative to the episode's first frames, no longer to the failure.
     """
 
     def __init__(
