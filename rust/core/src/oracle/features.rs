@@ -149,6 +149,20 @@ pub fn window_features(frames: &[f64], window: usize, stride: usize) -> Result<V
     Ok(out)
 }
 
+/// An exploration's mode features as mode discovery saw explorations: the mean of
+/// half-overlapping windows of `window` frames over its raw frames (row-major `T x FRAME_DIM`).
+pub fn exploration_features(frames: &[f64], window: usize) -> Result<[f64; FEATURE_DIM]> {
+    let windows = window_features(frames, window, (window / 2).max(1))?;
+    let n = (windows.len() / FEATURE_DIM) as f64;
+    let mut x = [0.0; FEATURE_DIM];
+    for row in windows.chunks_exact(FEATURE_DIM) {
+        for (xj, v) in x.iter_mut().zip(row) {
+            *xj += v / n;
+        }
+    }
+    Ok(x)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

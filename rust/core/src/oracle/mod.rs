@@ -662,15 +662,7 @@ impl Oracle {
                 format!("{rows} frames"),
             ));
         }
-        // As mode discovery saw explorations: the mean of half-overlapping windows.
-        let windows = features::window_features(frames, window, (window / 2).max(1))?;
-        let n = windows.len() / FEATURE_DIM;
-        let mut x = [0.0; FEATURE_DIM];
-        for row in windows.chunks_exact(FEATURE_DIM) {
-            for (xj, v) in x.iter_mut().zip(row) {
-                *xj += v / n as f64;
-            }
-        }
+        let x = features::exploration_features(frames, window)?;
         let detector = match self.config.probe_detector {
             ProbeDetector::Window => &self.graph.detector,
             ProbeDetector::Exploration => &self.graph.exploration_detector,
@@ -754,11 +746,6 @@ mod tests {
     };
     use crate::rng::SplitMix64;
 
-    /// A raw frame of a contact state `level` (0: free, 1: light contact, 2: pressed hard).
-    fn frame(level: f64, rng: &mut SplitMix64) -> Vec<f64> {
-        frame_of(Contact::both(level), rng)
-    }
-
     /// A contact state: the world's (wrench and height) and the fingertips' levels, which
     /// differ where the hand holds the object another way (by its edge) under the same load.
     #[derive(Clone, Copy)]
@@ -776,6 +763,7 @@ mod tests {
         }
     }
 
+    /// A raw frame of a contact state (levels 0: free, 1: light contact, 2: pressed hard).
     fn frame_of(c: Contact, rng: &mut SplitMix64) -> Vec<f64> {
         let mut f = vec![0.0; FRAME_DIM];
         f[2] = -4.0 * c.world + 0.1 * (rng.next_f64() - 0.5);
@@ -870,7 +858,7 @@ mod tests {
     fn batch(levels: &[f64], frames: usize, rng: &mut SplitMix64) -> Vec<f64> {
         levels
             .iter()
-            .flat_map(|l| (0..frames).flat_map(|_| frame(*l, rng)).collect::<Vec<_>>())
+            .flat_map(|&l| frames_of(Contact::both(l), frames, rng))
             .collect()
     }
 
@@ -1183,17 +1171,9 @@ mod tests {
         let press = g.goal_skill;
         let success = g.success_mode[press].unwrap();
         let mut rng = SplitMix64::new(17);
+        // As `confirm` reads an exploration.
         let probe = |c: Contact, rng: &mut SplitMix64| {
-            // As `confirm` reads an exploration: the mean of half-overlapping windows.
-            let f = window_features(&frames_of(c, 40, rng), 20, 10).unwrap();
-            let n = (f.len() / FEATURE_DIM) as f64;
-            let mut x = [0.0; FEATURE_DIM];
-            for row in f.chunks(FEATURE_DIM) {
-                for (xj, v) in x.iter_mut().zip(row) {
-                    *xj += v / n;
-                }
-            }
-            x
+            super::features::exploration_features(&frames_of(c, 40, rng), 20).unwrap()
         };
         // The tie is there: on the world contact alone, no mode holds MIN_CONFIDENCE.
         let on_world = g
