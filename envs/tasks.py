@@ -322,8 +322,11 @@ class UnscrewTask(Task):
     #: force's part of the action), and the probe's turn and insert, run from the landing,
     #: kept that press: PPO's retries 0.6-0.85 mm low put the blade centred in the slot and
     #: the probe's exploration pressed 1 N harder than mode discovery's (4.9 sd, novel), so
-    #: that such recoveries were refused and the next retry lost the slot.
-    retry_extents = RetryExtents(displacement=(0.012, 0.0002, 0.0), yaw=0.02, grip=0.0005)
+    #: that such recoveries were refused and the next retry lost the slot. No grip change
+    #: either: the tool stays held, and a looser hold lets it shift as it lands (of 10 failure
+    #: starts, a retry 7.2 mm along was confirmed at 10, with 0.35 mm less grip, what PPO
+    #: learned, at 7: the blade came down 1.4 mm further from the head's centre).
+    retry_extents = RetryExtents(displacement=(0.012, 0.0002, 0.0), yaw=0.02, grip=0.0)
     #: A retried landing reads, on its way down, like the turn's success: skipping ahead, the
     #: probe then left the turn out and its insert started with the blade across the slot.
     recovery_skips_ahead = False

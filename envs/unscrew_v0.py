@@ -22,10 +22,11 @@ class UnscrewEnv(OracleEnv):
     in [0, 10] N) and the fingers close or open by up to 0.5 mm (within 5 mm of the skill's
     grip). ``kind="retry"`` (``manigraph/<Task>Retry-v0``): one step is a corrective retry of
     the failed skill (``manigraph.envs.retry``): the hand, the screwdriver held, moves over the
-    skill's start displaced by up to 12 mm in x (along the slot), 0.2 mm in y, 1 mm in z and
-    0.02 rad in yaw (the blade has 0.3 mm across the slot; ``UnscrewTask.retry_extents``), and
-    runs the skill again with up to 2 N more force and 0.5 mm more or less grip. An action
-    outside the space raises :class:`~manigraph.envs.ActionError`.
+    skill's start displaced by up to 12 mm in x (along the slot), 0.2 mm in y, none in z (the
+    blade lands on the head's top) and 0.02 rad in yaw (the blade has 0.3 mm across the slot;
+    ``UnscrewTask.retry_extents``), and runs the skill again with up to 2 N more force; the
+    grip stays the skill's (``[5]`` has no effect: a looser hold lets the tool shift). An
+    action outside the space raises :class:`~manigraph.envs.ActionError`.
 
     ## Observation Space
     ``Box(-10, 10, (18 + n_modes + n_skills,), float32)``: commanded displacement (x, y, z per
@@ -73,7 +74,8 @@ class UnscrewEnv(OracleEnv):
       than along the slot within the slot's play (were 1 mm across, 3 mm in z, 0.03 rad, 1 mm
       of grip). Ground truth counts the screw loose only turned the unscrewing way (by
       more than 0.5 rad; it took either way before). A retry's electrodes relative to the
-      episode's first frames, no longer to the failure.
+      episode's first frames, no longer to the failure. A retry's grip no longer changes
+      (it could loosen the hold by 0.5 mm).
     """
 
     def __init__(

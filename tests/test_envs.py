@@ -290,10 +290,11 @@ def test_an_unscrew_retry_by_the_screws_offset_is_probed_from_the_turn_on():
     env.close()
 
 
-def test_an_unscrew_retry_asked_to_land_lower_only_presses_and_passes_the_strict_probe():
+def test_an_unscrew_retry_asked_to_land_lower_and_let_go_only_presses_and_passes_the_strict_probe():
     """The blade lands on the head's hard top: a retry has no displacement up or down
-    (``UnscrewTask.retry_extents``), pressing harder is the force's part of the action. Asked
-    for the lowest landing and the most force by the screw's offset (ground truth, test harness
+    (``UnscrewTask.retry_extents``), pressing harder is the force's part of the action, and
+    the tool stays held as it was (a looser hold let it shift). Asked for the lowest landing,
+    the most force and the loosest grip by the screw's offset (ground truth, test harness
     only), it is confirmed by the probe the evaluation judges with (the exploration detector).
     When a retry could land 1 mm low, the probe's turn and insert kept that press, its
     exploration pressed harder than mode discovery's did and read novel: refused."""
@@ -305,9 +306,10 @@ def test_an_unscrew_retry_asked_to_land_lower_only_presses_and_passes_the_strict
     assert info["failure_start"]
     action = np.zeros(6, np.float32)
     action[0] = ep.perturbation.object_offset[0] / ep.task.retry_extents.displacement[0]
-    action[2], action[4] = -1.0, 1.0
+    action[2], action[4], action[5] = -1.0, 1.0, -1.0
     obs, _, terminated, _, info = env.step(action)
     assert obs[2] == 0.0 and np.isclose(obs[4], ep.task.retry_extents.force / 5.0)
+    assert obs[5] == 0.0
     assert terminated and info["oracle_success"] and info["mode"] >= 0
     env.close()
 
