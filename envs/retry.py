@@ -17,8 +17,8 @@ less at -1), each scaled by the task's :class:`~manigraph.envs.tasks.RetryExtent
 default 30, 30, 10 mm and 0.3 rad, 2 N and 5 mm; the grasp's are 10 mm across the pinch and
 0.1 rad, as wider ones swept the cylinder into the hand; unscrewing's are narrower still: its
 blade has 0.3 mm across the slot, and it lands on the head's top, so none up or down, and the
-screwdriver's grip stays as it is). One
-step is one retry: ``RETRY_ATTEMPTS`` (``envs.registration``) of them at most per episode.
+screwdriver's grip stays as it is). One step is one retry: ``RETRY_ATTEMPTS``
+(``envs.registration``) of them at most per episode.
 """
 
 from __future__ import annotations

@@ -290,7 +290,7 @@ def test_an_unscrew_retry_by_the_screws_offset_is_probed_from_the_turn_on():
     env.close()
 
 
-def test_an_unscrew_retry_asked_to_land_lower_and_let_go_only_presses_and_passes_the_strict_probe():
+def test_an_unscrew_retry_asked_lower_and_looser_only_presses_and_passes_the_strict_probe():
     """The blade lands on the head's hard top: a retry has no displacement up or down
     (``UnscrewTask.retry_extents``), pressing harder is the force's part of the action, and
     the tool stays held as it was (a looser hold let it shift). Asked for the lowest landing,
