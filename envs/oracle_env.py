@@ -26,6 +26,7 @@ The oracle reads only the robot's signals; simulator ground truth goes into ``in
 
 from __future__ import annotations
 
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -131,6 +132,9 @@ class OracleEnv(gym.Env):
         self._belief = np.zeros(self.n_modes)
         self.start_skill = 0
         self.failure_start = False
+        # The skills this environment's episodes started at (failure starts only): training
+        # saves them with the policy, which evaluation lets recover only those.
+        self.failure_starts: Counter[int] = Counter()
 
     # -- the two halves of a step, so a batched VecEnv can judge many environments at once --
     def start_episode(self, seed: int | None) -> int:
@@ -167,6 +171,7 @@ class OracleEnv(gym.Env):
                     self.failure_start = True
                     failed = result.runs[-1]
                     self.start_skill = failed.skill
+                    self.failure_starts[failed.skill] += 1
                     break
                 ep.close()
             else:

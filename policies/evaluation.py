@@ -5,7 +5,8 @@ scores per event (METHODS §2, §5).
 Policies: ``open_loop`` (replay of the skill graph), ``retry`` (goal detection by the oracle
 and retry with +1 N, the papers' strategy), ``retry_tactile`` (the same with each skill's
 ST-HMP goal detector, as 001 runs it; ``benches/bench_goal_replay.py``), ``random`` (a random
-recovery policy where a goal is not detected) and ``rl`` (the learned recovery policy there).
+recovery policy where a goal is not detected) and ``rl`` (the learned recovery policy there,
+for the skills its training started at the failure of; elsewhere the retries with +1 N).
 """
 
 from __future__ import annotations
@@ -66,6 +67,9 @@ class PolicyEvaluation:
     perturbed: Rate
     failure_starts: int = 0  # perturbed executions where the oracle reported a failure
     recovered: int = 0  # of those, where the recovery reached the skill's success (oracle)
+    # Executions where a skill's goal was missed that the policy never trained at (its +1 N
+    # retries ran instead: ``GraphReplay.recovery_skills``).
+    untrained_failures: int = 0
     oracle_verdicts: list[tuple[bool, bool]] = field(default_factory=list)  # (oracle, truth)
 
     def to_mapping(self) -> dict:
@@ -78,6 +82,8 @@ class PolicyEvaluation:
         out["perturbed"] = self.perturbed.to_mapping()
         if self.name in ("random", "rl"):
             out["recovery"] = Rate(self.recovered, self.failure_starts).to_mapping()
+        if self.name == "rl":
+            out["untrained_failures"] = self.untrained_failures
         return out
 
 
@@ -111,7 +117,16 @@ def policy_replay(
     if name == "rl":
         if rl_policy is None:
             raise ValueError("the rl policy needs a trained model")
-        return GraphReplay(plan, graph, recovery=rl_policy, judge=judge)
+        # Where it never trained (a later failure), the papers' +1 N retries.
+        skills = getattr(rl_policy, "trained_skills", None)
+        return GraphReplay(
+            plan,
+            graph,
+            max_retries=RETRIES,
+            recovery=rl_policy,
+            judge=judge,
+            recovery_skills=skills,
+        )
     raise ValueError(f"unknown policy {name!r}; known: {list(POLICIES)}")
 
 
@@ -151,6 +166,7 @@ def evaluate_policy(
         if not nominal and result.failure_detected:
             ev.failure_starts += 1
             ev.recovered += int(any(r.recovered for r in result.runs))
+        ev.untrained_failures += int(any(r.untrained for r in result.runs))
     return ev
 
 

@@ -199,6 +199,9 @@ class SkillRun:
     goal_detected: bool  # the oracle saw its success (acted on only with goal detection)
     attempts: int
     recovered: bool = False
+    # Its goal was not detected at the first attempt and the recovery policy did not act: it
+    # never trained at this skill's failures (GraphReplay's recovery_skills).
+    untrained: bool = False
     # The oracle's last verdict on the skill matched no mode (after a recovery, no failure to
     # recover from).
     novel: bool = False
@@ -232,6 +235,11 @@ class GraphReplay:
     policy that takes over, for at most ``recovery_steps`` steps, where a goal was not detected
     (after a confirmed recovery only where the oracle's verdict is one of the graph's modes: a
     state none explains, the object held anew, is no failure the policy learned from).
+    ``recovery_skills``: the skills whose failures the policy recovers (None: every skill;
+    a trained policy's are those it trained on, ``training.trained_skills``); where a goal of
+    another skill is not detected, the ``max_retries`` +1 N retries run as without a policy,
+    and the replay goes on (``SkillRun.untrained`` tells). Where the policy acts, it takes
+    over at once, without them.
     ``stop_at_failure`` ends the replay at the first undetected goal (a recovery environment
     starts there). ``after_skill`` runs after each skill (the explorations of mode discovery).
 
@@ -257,6 +265,7 @@ class GraphReplay:
         oracle_config: dict | None = None,
         goal_detectors: Mapping[int, GoalDetector] | None = None,
         judge: str = "online",
+        recovery_skills: frozenset[int] | None = None,
     ) -> None:
         if graph is None and (goal_detection or recovery is not None):
             raise ValueError("goal detection and recovery need a manipulation graph")
@@ -268,6 +277,7 @@ class GraphReplay:
         self.plan, self.graph = plan, graph
         self.goal_detection, self.max_retries = goal_detection, max_retries
         self.recovery, self.recovery_steps = recovery, recovery_steps
+        self.recovery_skills = recovery_skills
         self.stop_at_failure, self.after_skill = stop_at_failure, after_skill
         self.oracle_config = oracle_config
         self.goal_detectors = dict(goal_detectors or {})
@@ -291,12 +301,17 @@ class GraphReplay:
             start_pose, start_grip = ctl.pose.copy(), ctl.fingers.copy()
             force = np.zeros(3)
             recovered_before = any(r.recovered for r in result.runs)
+            policy_acts = self.recovery is not None and (
+                self.recovery_skills is None or ps.skill in self.recovery_skills
+            )
+            # A recovery policy takes over at once where it acts; elsewhere the papers' +1 N.
+            retries = 0 if policy_acts else self.max_retries
             while True:
                 attempts += 1
                 reached, novel = self._run_motion(
                     episode, watch, ps, target, force, after_recovery=recovered_before
                 )
-                if reached or not self.goal_detection or attempts > self.max_retries:
+                if reached or not self.goal_detection or attempts > retries:
                     break
                 force = force + np.array([0.0, 0.0, -RETRY_FORCE])
             run = SkillRun(
@@ -309,6 +324,9 @@ class GraphReplay:
                 start_pose=start_pose,
                 start_grip=start_grip,
                 target=target,
+                untrained=self.recovery is not None
+                and not policy_acts
+                and (attempts > 1 or not reached),
             )
             if self.goal_detection and not reached:
                 if result.first_failure is None:
@@ -321,7 +339,7 @@ class GraphReplay:
                 # never saw (after a recovered landing the twists read novel while the screw
                 # turned, and a corrective retry of a twist lifted the blade out of the slot).
                 # Before one, it is where the replay went wrong, as where training starts.
-                if self.recovery is not None and not (novel and recovered_before):
+                if policy_acts and not (novel and recovered_before):
                     run.recovered, reached = recover(
                         episode,
                         watch,

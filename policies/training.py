@@ -6,7 +6,9 @@ or an out-of-range value raises :class:`TrainingConfigError` naming it. A run fo
 policy (``model.zip``: the best by the oracle's judgement of deterministic episodes, see
 ``SELECTION_EVERY``), the latest training state (``last.zip``; training again into the same
 folder resumes from it), periodic checkpoints, TensorBoard logs (when ``tensorboard`` is
-installed) and ``progress.json``.
+installed) and ``progress.json``. Each policy file also records how many of its training
+episodes started at each skill's failure (``TRAINED_AT``): evaluation lets it recover only
+those skills' failures (``trained_skills``), and retries others with +1 N.
 
 A policy file that is not one (cut short, another algorithm's or environment's) raises
 :class:`PolicyFileError` naming it.
@@ -24,6 +26,7 @@ import json
 import sys
 import time
 import zipfile
+from collections import Counter
 from importlib.resources import files
 from pathlib import Path
 from typing import Any
@@ -184,6 +187,15 @@ def make_vec_env(
 SELECTION_EVERY = {"recovery": 4096, "retry": 256}
 SELECTION_EPISODES = 5
 SELECTION_SEED = 10_000
+#: The attribute saved with every policy: how many of its training episodes started at each
+#: skill's failure, ``{"skill": count}``, over all its phases (``OracleEnv.failure_starts``).
+TRAINED_AT = "failure_starts"
+#: Evaluation lets a policy recover the failures of skills at least this share of its
+#: training episodes started at; elsewhere the papers' +1 N retries run. Training starts at
+#: the first failure: a later one (the grasp's place, failing after some recovered pinches)
+#: is a state the policy never trained on, and its retries there moved the cylinder 27.6 mm
+#: along, confirmed by the oracle.
+MIN_START_SHARE = 0.05
 
 
 def oracle_recoveries(model, env, episodes: int | None = None) -> int:
@@ -206,9 +218,9 @@ def oracle_recoveries(model, env, episodes: int | None = None) -> int:
 class _KeepBest:
     """A callback that scores the policy by :func:`oracle_recoveries` every
     ``SELECTION_EVERY`` steps and saves the best so far to ``best.zip`` (SB3's ``BaseCallback``;
-    ties go to the later policy)."""
+    ties go to the later policy), ``stamp``-ed with the failure starts it trained on."""
 
-    def __new__(cls, env, out: Path, every: int):
+    def __new__(cls, env, out: Path, every: int, stamp):
         from stable_baselines3.common.callbacks import BaseCallback
 
         class KeepBest(BaseCallback):
@@ -238,6 +250,7 @@ class _KeepBest:
                     self.best = wins
                     # The policy first, then its score: an interrupted save leaves the old pair.
                     with atomic_path(out / "best.zip") as tmp:
+                        stamp(self.model)
                         self.model.save(tmp)
                     record = {"score": wins, "of": SELECTION_EPISODES, "at": self.num_timesteps}
                     write_json(out / "best.json", record)
@@ -409,12 +422,14 @@ class _Phase:
                 max(1000 // self.n_envs, 1), str(out / "checkpoints"), name_prefix=self.algo
             )
             progress = _Progress(total_timesteps, out / "progress.json", self.show)
-            keep = _KeepBest(judge, out, SELECTION_EVERY[self.kind])
+            starts = _StartCounts(model, env)
+            keep = _KeepBest(judge, out, SELECTION_EVERY[self.kind], starts.stamp)
             model.learn(
                 remaining,
                 callback=CallbackList([checkpoints, progress, keep]),
                 reset_num_timesteps=not resume,
             )
+            starts.stamp(model)
             with atomic_path(last_path) as tmp:
                 model.save(tmp)  # where training resumes
         # The policy to use: the best by the oracle's own judgement, not the last one; trained
@@ -429,9 +444,47 @@ class _Phase:
         return model, trained
 
 
-def load_policy(path: str | Path, algo: str = "ppo"):
-    """A trained model as a policy function ``obs -> action`` (deterministic)."""
+class RecoveryPolicy:
+    """A trained model as a policy ``obs -> action`` (deterministic), with the skills whose
+    failures it trained on (:func:`trained_skills`)."""
+
+    def __init__(self, model) -> None:
+        self.model = model
+        self.trained_skills = trained_skills(model)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return self.model.predict(obs, deterministic=True)[0]
+
+
+def load_policy(path: str | Path, algo: str = "ppo") -> RecoveryPolicy:
+    """A trained model as a :class:`RecoveryPolicy`."""
     from stable_baselines3 import PPO, SAC
 
-    model = _load_model({"ppo": PPO, "sac": SAC}[algo], Path(path))
-    return lambda obs: model.predict(obs, deterministic=True)[0]
+    return RecoveryPolicy(_load_model({"ppo": PPO, "sac": SAC}[algo], Path(path)))
+
+
+def trained_skills(model) -> frozenset[int] | None:
+    """The skills at least ``MIN_START_SHARE`` of ``model``'s training episodes started at
+    the failure of; None for a policy saved before manigraph kept them (any skill)."""
+    counts = getattr(model, TRAINED_AT, None)
+    if counts is None:
+        return None
+    total = sum(int(v) for v in counts.values())
+    return frozenset(int(k) for k, v in counts.items() if int(v) >= MIN_START_SHARE * total)
+
+
+class _StartCounts:
+    """The failure starts a phase's model trained on, those of the policy it started from
+    (or resumed) plus those of this phase's environments; stamped on the model before each
+    save, as SB3 saves a model's attributes with it."""
+
+    def __init__(self, model, env) -> None:
+        self.prior = Counter({int(k): int(v) for k, v in getattr(model, TRAINED_AT, {}).items()})
+        self.env = env
+
+    def stamp(self, model) -> None:
+        total = self.prior.copy()
+        for counts in self.env.get_attr("failure_starts"):
+            total.update(counts)
+        # JSON keys are strings: SB3 stores the attribute as JSON.
+        setattr(model, TRAINED_AT, {str(k): int(v) for k, v in sorted(total.items())})

@@ -267,14 +267,33 @@ def test_the_grasp_trains_corrective_retries_and_keeps_the_best(tmp_path):
     assert model.num_timesteps >= 8
     best = json.loads((tmp_path / "rl" / "best.json").read_text())
     assert best["of"] == 5 and 0 <= best["score"] <= 5
+    # The policy file records where its training episodes started: at the pinch's failure
+    # (the off-centre cylinder), at least at the first reset of each environment.
+    policy = load_policy(tmp_path / "rl" / "model.zip", "sac")
+    starts = policy.model.failure_starts
+    assert set(starts) == {"1"} and starts["1"] >= 1 and policy.trained_skills == {1}
     env = make_env(cfg, graph, "retry")
     try:
         obs, _ = env.reset(seed=3)
-        action = load_policy(tmp_path / "rl" / "model.zip", "sac")(obs)
+        action = policy(obs)
         assert action.shape == env.action_space.shape and np.all(np.abs(action) <= 1)
         assert env.spec.id == "manigraph/GraspRetry-v0"
     finally:
         env.close()
+
+
+def test_a_policy_recovers_the_skills_a_share_of_its_training_started_at():
+    """``trained_skills`` reads the failure starts a policy file records: a skill met in
+    fewer than ``MIN_START_SHARE`` of its training episodes is not one it recovers; a file
+    saved before they were kept recovers every skill (None), as it did then."""
+    from types import SimpleNamespace
+
+    from manigraph.policies.training import MIN_START_SHARE, trained_skills
+
+    assert MIN_START_SHARE == 0.05
+    assert trained_skills(SimpleNamespace(failure_starts={"1": 91, "3": 4, "2": 5})) == {1, 2}
+    assert trained_skills(SimpleNamespace(failure_starts={})) == frozenset()
+    assert trained_skills(SimpleNamespace()) is None
 
 
 def test_a_strict_probe_phase_trains_on_from_the_chosen_policy(tmp_path, monkeypatch):
@@ -314,6 +333,10 @@ def test_a_strict_probe_phase_trains_on_from_the_chosen_policy(tmp_path, monkeyp
     # The strict phase started from the first phase's choice and chose by the strict oracle.
     for a, b in zip(weights(out / "best.zip"), weights(strict / "start.zip"), strict=True):
         np.testing.assert_array_equal(a, b)
+    # The failure starts it trained on add up over the phases.
+    start = sum(PPO.load(strict / "start.zip", device="cpu").failure_starts.values())
+    chosen = sum(PPO.load(strict / "model.zip", device="cpu").failure_starts.values())
+    assert 1 <= start < chosen
     assert json.loads((strict / "best.json").read_text())["of"] == 1
     assert model.num_timesteps >= 2
     for a, b in zip(weights(strict / "model.zip"), weights(out / "model.zip"), strict=True):

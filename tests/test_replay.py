@@ -155,6 +155,47 @@ def test_a_retry_policy_takes_over_where_the_pinch_failed_and_the_task_goes_on()
         assert retries == (1 if recovered else RETRY_ATTEMPTS)
 
 
+def test_a_policy_recovers_only_the_failures_of_skills_it_trained_at():
+    """A trained policy records the skills its training episodes started at the failure of
+    (``training.trained_skills``); evaluation's replay lets it act only there, at once, and
+    elsewhere retries with +1 N. Trained at the lift's failures only, it leaves the pinch
+    that failed to the two +1 N retries (in vain: the cylinder is 2 cm off) and the replay
+    goes on, the run marked untrained; the lift, holding the cylinder by its edge, fails
+    next, and there the policy's corrective retries run, without +1 N ones first."""
+    from manigraph.envs.oracle_env import load_task_graph
+    from manigraph.envs.tasks import TaskConfig
+    from manigraph.policies.evaluation import RETRIES, policy_replay
+    from manigraph.skills import replay_plan
+
+    cfg = TaskConfig("grasp")
+    graph = load_task_graph(cfg, None)
+    plan = replay_plan(graph.skill_graph)
+    perturbation = failures.failure_case(cfg, "off_centre").draw(np.random.default_rng(0))
+    asked, lift = [], plan[2].skill
+
+    def policy(obs):
+        asked.append(obs)
+        return np.zeros(6, np.float32)
+
+    policy.trained_skills = frozenset({lift})  # as a RecoveryPolicy from load_policy has them
+    rl = policy_replay("rl", plan, graph, policy)
+    assert rl.recovery_skills == {lift} and rl.max_retries == RETRIES == 2
+    ep = Episode(cfg, perturbation, seed=6)
+    try:
+        result, _ = rl.run(ep)
+        names = [n for n, _ in ep.motions]
+        retried = {n for n in names if n.startswith("retry_") and n[6:].isdigit()}
+    finally:
+        ep.close()
+    pinch = result.runs[1]
+    assert result.first_failure == 1 and pinch.untrained and not pinch.recovered
+    assert pinch.attempts == 3 and names.count(f"skill_{plan[1].skill}") == 3
+    assert retried == {f"retry_{lift}"} and names.count(f"skill_{lift}") == 1
+    assert result.runs[2].attempts == 1 and not result.runs[2].untrained
+    n_skills = graph.skill_graph.num_skills
+    assert asked and all(np.argmax(obs[-n_skills:]) == lift for obs in asked)
+
+
 def test_after_a_grasp_recovery_each_skill_is_judged_on_the_contact_with_the_world(
     monkeypatch,
 ):

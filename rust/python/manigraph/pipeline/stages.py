@@ -569,6 +569,14 @@ def render_markdown(r: dict) -> str:
         rec = f(p["recovery"]) if "recovery" in p else "-"
         name = f"{n} ({p['algo'].upper()})" if "algo" in p else n
         lines.append(f"| {name} | {f(p['nominal'])} | {f(p['perturbed'])} | {rec} |")
+    untrained = r["policies"].get("rl", {}).get("untrained_failures", 0)
+    if untrained:
+        lines += [
+            "",
+            f"In {untrained} executions the learned policy met a failure of a skill its "
+            "training never started at (a later one, after a recovery): the papers' +1 N "
+            "retries ran there instead.",
+        ]
     lines += ["", "![rates](rates.png)", ""]
     return "\n".join(lines)
 
