@@ -469,8 +469,15 @@ def trained_skills(model) -> frozenset[int] | None:
     counts = getattr(model, TRAINED_AT, None)
     if counts is None:
         return None
-    total = sum(int(v) for v in counts.values())
-    return frozenset(int(k) for k, v in counts.items() if int(v) >= MIN_START_SHARE * total)
+    try:
+        starts = {int(k): int(v) for k, v in counts.items()}
+    except (AttributeError, TypeError, ValueError):
+        raise PolicyFileError(
+            f"the policy's {TRAINED_AT} is {counts!r}, not episodes per skill; "
+            "delete the run folder's rl/ to train again"
+        ) from None
+    total = sum(starts.values())
+    return frozenset(k for k, v in starts.items() if v >= MIN_START_SHARE * total)
 
 
 class _StartCounts:

@@ -285,15 +285,19 @@ def test_the_grasp_trains_corrective_retries_and_keeps_the_best(tmp_path):
 def test_a_policy_recovers_the_skills_a_share_of_its_training_started_at():
     """``trained_skills`` reads the failure starts a policy file records: a skill met in
     fewer than ``MIN_START_SHARE`` of its training episodes is not one it recovers; a file
-    saved before they were kept recovers every skill (None), as it did then."""
+    saved before they were kept recovers every skill (None), as it did then; counts that are
+    not numbers per skill are a PolicyFileError."""
     from types import SimpleNamespace
 
-    from manigraph.policies.training import MIN_START_SHARE, trained_skills
+    from manigraph.policies.training import MIN_START_SHARE, PolicyFileError, trained_skills
 
     assert MIN_START_SHARE == 0.05
     assert trained_skills(SimpleNamespace(failure_starts={"1": 91, "3": 4, "2": 5})) == {1, 2}
     assert trained_skills(SimpleNamespace(failure_starts={})) == frozenset()
     assert trained_skills(SimpleNamespace()) is None
+    for bad in ({"pinch": 3}, [1, 2], {"1": None}):
+        with pytest.raises(PolicyFileError, match="not episodes per skill"):
+            trained_skills(SimpleNamespace(failure_starts=bad))
 
 
 def test_a_strict_probe_phase_trains_on_from_the_chosen_policy(tmp_path, monkeypatch):
