@@ -466,18 +466,23 @@ def load_policy(path: str | Path, algo: str = "ppo") -> RecoveryPolicy:
 def trained_skills(model) -> frozenset[int] | None:
     """The skills at least ``MIN_START_SHARE`` of ``model``'s training episodes started at
     the failure of; None for a policy saved before manigraph kept them (any skill)."""
-    counts = getattr(model, TRAINED_AT, None)
-    if counts is None:
+    if getattr(model, TRAINED_AT, None) is None:
         return None
+    starts = _recorded_starts(model)
+    total = sum(starts.values())
+    return frozenset(k for k, v in starts.items() if v >= MIN_START_SHARE * total)
+
+
+def _recorded_starts(model) -> Counter[int]:
+    """The failure starts per skill stamped on ``model`` (none where it has no record)."""
+    counts = getattr(model, TRAINED_AT, None) or {}
     try:
-        starts = {int(k): int(v) for k, v in counts.items()}
+        return Counter({int(k): int(v) for k, v in counts.items()})
     except (AttributeError, TypeError, ValueError):
         raise PolicyFileError(
             f"the policy's {TRAINED_AT} is {counts!r}, not episodes per skill; "
             "delete the run folder's rl/ to train again"
         ) from None
-    total = sum(starts.values())
-    return frozenset(k for k, v in starts.items() if v >= MIN_START_SHARE * total)
 
 
 class _StartCounts:
@@ -486,7 +491,7 @@ class _StartCounts:
     save, as SB3 saves a model's attributes with it."""
 
     def __init__(self, model, env) -> None:
-        self.prior = Counter({int(k): int(v) for k, v in getattr(model, TRAINED_AT, {}).items()})
+        self.prior = _recorded_starts(model)
         self.env = env
 
     def stamp(self, model) -> None:
