@@ -11,7 +11,7 @@ with the simulator's ground truth afterwards; where a task is judged by explorat
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -106,6 +106,27 @@ def task_judge(config) -> str:
     oracle agreement 100% of 60 and of 120).
     """
     return "exploration" if config.task == "unscrew" else "online"
+
+
+def exploration_features(
+    graph: ManipulationGraph,
+    skill: int,
+    x: np.ndarray,
+    after_recovery: bool,
+    world: Sequence[int] = WORLD_CONTACT_FEATURES,
+) -> Sequence[int] | None:
+    """The features an exploration after ``skill`` is judged on (None: all of them).
+
+    After a confirmed recovery, the held object's contact with the world (``world``). So
+    too where the exploration matches no mode on all its features: the electrodes read how
+    the tool sits in the hand, which six demonstrated executions do not span. Unscrewing with
+    seed 1: after the twists, 3 of 10 held-out nominal executions read novel by the electrodes
+    alone (finger means 4-5 sd from the twist's success, the world contact within 0.5 sd), and
+    the oracle missed their success. A known mode on all features, a failure say, stands.
+    """
+    if after_recovery or graph.judge(skill, x, None, "exploration")[2].novel:
+        return world
+    return None
 
 
 #: A recovery policy: observation -> action.
@@ -400,10 +421,13 @@ class GraphReplay:
         confirmed recovery it is judged on the held object's contact with the world, as the
         recovery's probe is: the policy's grip and pushing left the tool sitting anew in the
         hand, which the electrodes read (the twists that loosened the screw after a retried
-        landing read novel by one finger's peak electrode)."""
+        landing read novel by one finger's peak electrode).
+
+        One that matches no mode on all its features is judged on the world contact too
+        (``exploration_features``)."""
         first, last = explore(episode, rotations=explores_rotations(episode.config))
         x = _mode_features(episode.oracle_frames(first, last))
-        features = WORLD_CONTACT_FEATURES if after_recovery else None
+        features = exploration_features(self.graph, ps.skill, x, after_recovery)
         return self._judge(watch, ps, x, features, "exploration")
 
     def _judge(self, watch, ps, x, features, detector) -> tuple[bool, bool]:

@@ -249,6 +249,32 @@ def test_a_skill_can_be_judged_on_some_features_only(manipulation):
         graph.judge(s2, x, features=[0], detector="online")
 
 
+def test_an_exploration_novel_only_in_the_grasp_is_judged_on_the_world_contact(manipulation):
+    """The replay's rule (``exploration_features``): an exploration matching no mode on all its
+    features is judged again on the world contact (here the first half), where its skill's
+    success shows; one in a known mode on all features stands, a failure too."""
+    from manigraph.policies.replay import exploration_features
+
+    graph, *_, centres, inv = manipulation
+    s2, world = inv[2], [0, 1, 2, 3]
+    gripped_anew = centres["lifted"].copy()
+    gripped_anew[4:] = -6.0  # far from every mode in the second half only
+    assert exploration_features(graph, s2, gripped_anew, False, world) == world
+    success, _, verdict = graph.judge(s2, gripped_anew, world)
+    assert success and verdict.mode == graph.success_mode(s2)
+    # Known on all features: judged on all of them, the failure stays a failure.
+    assert exploration_features(graph, s2, centres["slipped"], False, world) is None
+    assert exploration_features(graph, s2, centres["lifted"], False, world) is None
+    # A failure on the world contact stays one when the rest is novel.
+    slipped_anew = centres["slipped"].copy()
+    slipped_anew[4:] = 6.0
+    features = exploration_features(graph, s2, slipped_anew, False, world)
+    _, failure, verdict = graph.judge(s2, slipped_anew, features)
+    assert features == world and failure and verdict.mode == graph.failure_modes(s2)[0]
+    # After a confirmed recovery: always the world contact.
+    assert exploration_features(graph, s2, centres["lifted"], True, world) == world
+
+
 def test_unknown_skill_or_mode_and_bad_features(manipulation):
     graph, *_ = manipulation
     with pytest.raises(mg.InvalidParameterError, match="unknown mode"):

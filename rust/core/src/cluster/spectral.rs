@@ -44,6 +44,11 @@ pub struct SpectralOptions {
     /// thousandths) makes the local scale the jitter inside a state, and the clustering then
     /// splits states into their near-duplicate sub-blobs; mode discovery sets 0.2.
     pub sigma_floor: Option<f64>,
+    /// With the default width, the most the local scale's neighbour may be: the size of the
+    /// smallest cluster the caller knows of, less one (mode discovery: a skill's nominal
+    /// explorations share one state). Without it, 72 explorations give the 7th neighbour, and
+    /// groups of 6 then take their width from the next group.
+    pub scale_neighbour: Option<usize>,
     pub seed: u64,
     /// k-means++ restarts; the lowest inertia wins.
     pub n_init: usize,
@@ -57,6 +62,7 @@ impl Default for SpectralOptions {
             max_clusters: 10,
             sigma: None,
             sigma_floor: None,
+            scale_neighbour: None,
             seed: 0,
             n_init: 10,
         }
@@ -208,7 +214,7 @@ pub fn kernel_width(points: &[f64], dim: usize, options: &SpectralOptions) -> Re
             .map(|(i, j)| d2[i * n + j].sqrt())
             .collect()
     };
-    Ok(default_width(&d2, n, options.sigma_floor, distances))
+    Ok(default_width(&d2, n, options, distances))
 }
 
 /// The local-scale kernel width with its optional floor (`SpectralOptions::sigma`);
@@ -216,10 +222,13 @@ pub fn kernel_width(points: &[f64], dim: usize, options: &SpectralOptions) -> Re
 fn default_width(
     d2: &[f64],
     n: usize,
-    sigma_floor: Option<f64>,
+    options: &SpectralOptions,
     distances: impl Fn() -> Vec<f64>,
 ) -> f64 {
-    let m = median(knn_distances(d2, n, neighbour_for_scale(n).min(n - 1)));
+    let cap = options.scale_neighbour.unwrap_or(usize::MAX).max(1);
+    let k = neighbour_for_scale(n).min(cap).min(n - 1);
+    let m = median(knn_distances(d2, n, k));
+    let sigma_floor = options.sigma_floor;
     let all = (m <= 0.0 || sigma_floor.is_some()).then(distances);
     let local = if m > 0.0 {
         m
@@ -290,7 +299,7 @@ pub fn spectral_clustering(
     }
     let sigma = options
         .sigma
-        .unwrap_or_else(|| default_width(&d2, n, options.sigma_floor, distances));
+        .unwrap_or_else(|| default_width(&d2, n, options, distances));
     let scale = -0.5 / (sigma * sigma);
     clear_upper_vector_state();
     let mut affinity = d2;

@@ -306,6 +306,19 @@ fn merge_nominal_splits(
     (kept.len(), labels)
 }
 
+/// The fewest nominal explorations any skill has (skills with none aside): a skill's nominal
+/// executions end in one contact state, so no state is smaller, and the kernel's local scale
+/// is taken inside such a group. Unscrewing with seed 1 (72 explorations, 6 nominal per skill)
+/// took the 7th neighbour, in the next state: the width (2.2) blurred the blade above the slot
+/// with the blade in it into one mode, and the oracle missed 3 of 10 nominal successes.
+fn smallest_nominal_group(explorations: &[Exploration], n_skills: usize) -> Option<usize> {
+    let mut count = vec![0usize; n_skills];
+    for e in explorations.iter().filter(|e| e.nominal) {
+        count[e.skill] += 1;
+    }
+    count.into_iter().filter(|&c| c > 0).min()
+}
+
 /// Clusters exploration features (row-major `n x dim`) into modes and labels them success or
 /// failure from the skills' nominal executions. Explorations isolated from all others become
 /// modes of their own, apart from the eigengap's count (see `set_isolated_apart`).
@@ -332,6 +345,7 @@ pub fn discover_modes(
         max_clusters: max,
         seed: options.seed,
         sigma_floor: Some(MODE_SIGMA_FLOOR),
+        scale_neighbour: smallest_nominal_group(explorations, n_skills).map(|g| g - 1),
         n_init: MODE_KMEANS_RESTARTS,
         ..SpectralOptions::default()
     };
@@ -824,6 +838,37 @@ mod tests {
                     .collect::<Vec<_>>()
             })
             .collect()
+    }
+
+    /// Each skill's nominal explorations keep a mode of their own when a neighbouring state lies
+    /// closer than the other states (the blade above the slot and in it, on an unscrewing run):
+    /// the kernel's local scale is taken inside a group of 6, not at the 7th neighbour that 72
+    /// explorations would give, which lies in the next state and merges the pairs (6 modes).
+    #[test]
+    fn nominal_groups_set_the_kernel_scale() {
+        let mut rng = SplitMix64::new(3);
+        let (pairs, dim) = (6, 7);
+        let mut f = Vec::new();
+        let mut ex = Vec::new();
+        for p in 0..pairs {
+            for side in [-0.75, 0.75] {
+                let mut centre = vec![0.0; dim];
+                centre[p] = 4.0 / 2f64.sqrt();
+                centre[dim - 1] = side;
+                f.extend(cloud(&centre, 6, &mut rng));
+                let skill = ex.len() / 6;
+                ex.extend((0..6).map(|_| Exploration {
+                    skill,
+                    nominal: true,
+                }));
+            }
+        }
+        let m = discover_modes(&f, dim, &ex, 2 * pairs, &ModeOptions::default()).unwrap();
+        assert_eq!(m.modes.len(), 2 * pairs, "eigenvalues {:?}", m.eigenvalues);
+        let mut success: Vec<usize> = m.success_mode.iter().map(|s| s.unwrap()).collect();
+        success.sort_unstable();
+        success.dedup();
+        assert_eq!(success.len(), 2 * pairs, "a mode shared by two skills");
     }
 
     /// Explorations isolated from all others (three replays gone far astray) become modes of
