@@ -310,7 +310,7 @@ fn merge_nominal_splits(
 /// executions end in one contact state, so no state is smaller, and the kernel's local scale
 /// is taken inside such a group. Unscrewing with seed 1 (72 explorations, 6 nominal per skill)
 /// took the 7th neighbour, in the next state: the width (2.2) blurred the blade above the slot
-/// with the blade in it into one mode, and the oracle missed 3 of 10 nominal successes.
+/// with the blade in it into one mode (7 modes; 11 with the scale inside a group).
 fn smallest_nominal_group(explorations: &[Exploration], n_skills: usize) -> Option<usize> {
     let mut count = vec![0usize; n_skills];
     for e in explorations.iter().filter(|e| e.nominal) {
