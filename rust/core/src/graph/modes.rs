@@ -260,7 +260,14 @@ fn most_nominal(
 /// failure of the reach (its 6 perturbed reaches went there too), and the oracle judged the
 /// reach failed in 4 of 10 held-out nominal executions. Then the skill's
 /// nominal-only clusters merge into that shared success mode (the one holding most of its
-/// nominal explorations). Returns the number of modes and the labels.
+/// nominal explorations).
+///
+/// A cluster of several skills' nominal explorations only merges likewise where those skills
+/// share one success mode: unscrewing with seed 2 had one of 6 nominal executions end its last
+/// two twists with the blade walked 1.3-2.8 mm out of the slot, the screw turning on; their
+/// two explorations formed a cluster, a failure mode of both twists, and the oracle judged 7
+/// of 10 held-out nominal executions, which did the same, failed. Returns the number of modes
+/// and the labels.
 fn merge_nominal_splits(
     k: usize,
     mut labels: Vec<usize>,
@@ -270,20 +277,30 @@ fn merge_nominal_splits(
     let success: Vec<Option<usize>> = (0..n_skills)
         .map(|s| most_nominal(k, &labels, explorations, s))
         .collect();
-    // Per mode, the skill whose nominal explorations alone it holds.
-    let nominal_only: Vec<Option<usize>> = (0..k)
+    // Per mode holding nominal explorations only, their skills (sorted, once each).
+    let nominal_only: Vec<Option<Vec<usize>>> = (0..k)
         .map(|m| {
-            let mut members = explorations.iter().zip(&labels).filter(|(_, l)| **l == m);
-            let (first, _) = members.next()?;
-            let only = first.nominal && members.all(|(e, _)| e.nominal && e.skill == first.skill);
-            only.then_some(first.skill)
+            let members: Vec<&Exploration> = explorations
+                .iter()
+                .zip(&labels)
+                .filter(|(_, l)| **l == m)
+                .map(|(e, _)| e)
+                .collect();
+            if members.is_empty() || !members.iter().all(|e| e.nominal) {
+                return None;
+            }
+            let mut skills: Vec<usize> = members.iter().map(|e| e.skill).collect();
+            skills.sort_unstable();
+            skills.dedup();
+            Some(skills)
         })
         .collect();
+    let alone = |m: usize, s: usize| nominal_only[m].as_deref() == Some(&[s][..]);
     // Per skill, the mode its nominal-only clusters merge into.
     let home: Vec<Option<usize>> = (0..n_skills)
         .map(|s| {
             let own = success[s]?;
-            if nominal_only[own] != Some(s) {
+            if !alone(own, s) {
                 return Some(own);
             }
             // Another skill's success mode holding the rest of this skill's nominal ones.
@@ -293,10 +310,18 @@ fn merge_nominal_splits(
             Some(most_of(&nominal, shared).unwrap_or(own))
         })
         .collect();
-    // A home is its own target (the skill's own success mode, or one holding other skills'
+    // A cluster merges where all its skills have one home. A home is its own target (the
+    // skill's own success mode, which its skills call home, or one holding other skills'
     // explorations too), so every target is kept.
     let target: Vec<usize> = (0..k)
-        .map(|m| nominal_only[m].and_then(|s| home[s]).unwrap_or(m))
+        .map(|m| {
+            let skills = nominal_only[m].as_deref().unwrap_or(&[]);
+            let mut homes = skills.iter().map(|&s| home[s]);
+            match homes.next() {
+                Some(Some(h)) if homes.all(|o| o == Some(h)) => h,
+                _ => m,
+            }
+        })
         .collect();
     let kept: Vec<usize> = (0..k).filter(|&m| target[m] == m).collect();
     let renumber = |m: usize| kept.binary_search(&target[m]).expect("a kept mode");
@@ -923,7 +948,7 @@ mod tests {
     }
 
     /// A cluster of only one skill's nominal explorations joins that skill's success mode;
-    /// one that also holds a perturbed execution, or another skill, stays a mode of its own.
+    /// one that also holds a perturbed execution stays a mode of its own.
     #[test]
     fn a_split_of_nominal_explorations_joins_the_success_mode() {
         let e = |skill, nominal| Exploration { skill, nominal };
@@ -952,6 +977,30 @@ mod tests {
             merge_nominal_splits(5, labels.clone(), &ex2, 2),
             (5, labels)
         );
+    }
+
+    /// A cluster of several skills' nominal explorations joins their success mode where they
+    /// share one (an unscrewing run's last two twists, the blade walked out of the slot in one
+    /// execution); where their successes lie in different modes it stays a mode of its own.
+    #[test]
+    fn several_skills_nominal_explorations_join_the_success_they_share() {
+        let e = |skill, nominal| Exploration { skill, nominal };
+        // Mode 0: the two skills' shared success; mode 1: one nominal exploration of each;
+        // mode 2: their perturbed ones.
+        #[rustfmt::skip]
+        let ex = [
+            e(0, true), e(0, true), e(0, true), e(0, true),
+            e(1, true), e(1, true), e(1, true), e(1, true),
+            e(0, true), e(1, true),
+            e(0, false), e(1, false),
+        ];
+        let labels = vec![0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 2, 2];
+        let (k, merged) = merge_nominal_splits(3, labels, &ex, 2);
+        assert_eq!(k, 2);
+        assert_eq!(merged, vec![0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 1]);
+        // Skill 1 succeeding in mode 3: mode 1 has no one home and stays.
+        let labels = vec![0, 0, 0, 0, 3, 3, 3, 3, 1, 1, 2, 2];
+        assert_eq!(merge_nominal_splits(4, labels.clone(), &ex, 2), (4, labels));
     }
 
     #[test]
