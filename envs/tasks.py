@@ -146,6 +146,10 @@ class Task:
     #: Whether a recovery may land in a later skill's success (the peg found the groove and
     #: dropped straight into the hole).
     recovery_skips_ahead: bool = True
+    #: How many of the plan's next skills a recovery's probe runs at least before its
+    #: explorations judge the last one (``envs.exploration.confirm_by_probe``; it runs more
+    #: where a skill's success shows nothing the one after it needs).
+    probe_skills: int = 1
     #: How a learned recovery acts: ``"recovery"``, 2 mm steps of the hand's force-position
     #: controller (``envs.driver``), or ``"retry"``, corrective retries of the failed skill
     #: from a displaced start (``envs.retry``).
@@ -330,6 +334,11 @@ class UnscrewTask(Task):
     #: A retried landing reads, on its way down, like the turn's success: skipping ahead, the
     #: probe then left the turn out and its insert started with the blade across the slot.
     recovery_skips_ahead = False
+    #: The probe runs the turn and the skill after it: after the turn, the blade resting at
+    #: the head's far end (where PPO learned to land it) read like the turn's success on the
+    #: world contact where the graph's modes told the turn's success from a failed insert
+    #: (seed 1: 4 of 5 learned recoveries confirmed so, the twists then failed).
+    probe_skills = 2
     #: The blade beside the head pushes on it with 0.2 +- 0.2 N and 0.02 +- 0.02 N m (40 failure
     #: starts); those tell how far off the screw is (a linear fit: 0.28 mm rms), but per 10 N and
     #: per N m they were inputs of 0.02 to the policy network.

@@ -290,6 +290,30 @@ def test_an_unscrew_retry_by_the_screws_offset_is_probed_from_the_turn_on():
     env.close()
 
 
+def test_an_unscrew_probe_runs_the_turn_and_the_insert_whatever_the_graph(monkeypatch):
+    """Seed 1's graph told the turn's success from a failed insert, so the probe stopped after
+    the turn, and a blade resting at the head's far end read like the turn's success (4 of 5
+    learned recoveries confirmed so; the twists then failed). The probe runs two skills
+    (``UnscrewTask.probe_skills``): with no skill's success taken for another's failure, as
+    in that graph, it still runs the turn, then the insert, and the insert's verdict counts."""
+    from manigraph.envs import exploration
+
+    monkeypatch.setattr(exploration, "_success_fails", lambda graph, skill, other: False)
+    env = gym.make("manigraph/UnscrewRetry-v0")
+    u = env.unwrapped
+    _, turn, insert = (p.skill for p in u.plan[:3])
+    _, info = env.reset(seed=1003)
+    ep = u.episode
+    assert info["failure_start"]
+    action = np.zeros(6, np.float32)
+    action[0] = ep.perturbation.object_offset[0] / ep.task.retry_extents.displacement[0]
+    _, _, terminated, _, info = env.step(action)
+    probe = [name for name, _ in ep.motions if name.startswith("confirm_")]
+    assert probe == [f"confirm_{turn}", f"confirm_{insert}"]
+    assert terminated and info["oracle_success"] and info["skill"] == insert
+    env.close()
+
+
 def test_an_unscrew_retry_asked_lower_and_looser_only_presses_and_passes_the_strict_probe():
     """The blade lands on the head's hard top: a retry has no displacement up or down
     (``UnscrewTask.retry_extents``), pressing harder is the force's part of the action, and
