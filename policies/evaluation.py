@@ -197,7 +197,13 @@ def mode_detection(graph: ManipulationGraph, train, train_labels, held_out):
     kind fell into: the same skill before it, at the same step of its execution, and the
     same ground-truth state (``learn.exploration_state``: the contact at rest and the first
     change the exploratory movements brought about); it counts as detected when the
-    detector's verdict on it (the mean of its windows) is that mode. (The state before the
+    detector's verdict on it (the mean of its windows) is that mode. The verdict is the one
+    graph traversal reaches (``detection_rate``; METHODS §5: each end-of-skill signal is
+    classified against the success and failure modes of the skill just run,
+    ``ManipulationGraph.judge``, as the oracle judges), and beside it the verdict among all
+    the graph's modes (``detection_rate_all_modes``: unscrewing's twists explored, with seed
+    2, nearer a landing's failure than their own success, which the traversal never weighs
+    against them). (The state before the
     first skill is explored too and counts as that skill's: the grasp's empty hand up high
     before the reach and at the table after a reach whose thumb missed share skill and
     contact state, and mode discovery tells them apart; keyed by skill and state alone, the
@@ -247,13 +253,15 @@ def mode_detection(graph: ManipulationGraph, train, train_labels, held_out):
     for mode in graph.modes:
         m = mode["id"]
         idx = [i for i, e in enumerate(expected) if e == m]
-        hits = sum(int(graph.classify(feats[i]).mode == m) for i in idx)
+        judged = sum(int(graph.judge(int(skills[i]), feats[i])[2].mode == m) for i in idx)
+        among_all = sum(int(graph.classify(feats[i]).mode == m) for i in idx)
         row = {
             "id": m,
             "kind": mode["kind"],
             "state": names[m],
             "skills": mode["skills"],
-            "detection_rate": hits / len(idx) if idx else None,
+            "detection_rate": judged / len(idx) if idx else None,
+            "detection_rate_all_modes": among_all / len(idx) if idx else None,
             "explorations": len(idx),
         }
         if templates is not None:

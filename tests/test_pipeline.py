@@ -153,10 +153,34 @@ def test_mode_detection_expects_each_step_of_an_execution_in_its_own_mode():
         def classify(self, feature):
             return Verdict(int(feature[0]))
 
+        def judge(self, skill, feature):
+            return True, False, self.classify(feature)
+
     train, held = explorations(3), explorations(2)
     np.testing.assert_array_equal(held.plan_steps(), [0, 1, 0, 1])
     rows = mode_detection(TwoModes(), train, [0, 1, 0, 1, 0, 1], held)
     assert [(r["detection_rate"], r["explorations"]) for r in rows] == [(1.0, 2), (1.0, 2)]
+
+    class NearerAnotherSkills(TwoModes):
+        """Among all modes the up-high exploration reads as a mode of skill 1 (2); judged
+        against skill 0's own modes, as graph traversal judges it, it is mode 0."""
+
+        num_modes = 3
+        modes = [*TwoModes.modes, {"id": 2, "kind": "failure", "skills": [1]}]
+
+        def classify(self, feature):
+            return Verdict(2 if feature[0] == 0.0 else 1)
+
+        def judge(self, skill, feature):
+            assert skill == 0
+            return True, False, Verdict(int(feature[0]))
+
+    rows = mode_detection(NearerAnotherSkills(), train, [0, 1, 0, 1, 0, 1], held)
+    assert [(r["detection_rate"], r["detection_rate_all_modes"]) for r in rows[:2]] == [
+        (1.0, 0.0),
+        (1.0, 1.0),
+    ]
+    assert rows[2]["detection_rate"] is None  # no held-out exploration expected there
 
 
 def test_exploration_state_names_the_contact_at_rest_and_what_the_movements_reached():

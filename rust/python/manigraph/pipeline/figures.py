@@ -172,13 +172,24 @@ def plot_rates(path: Path, policies: dict, modes: list[dict], events: list[dict]
     x = np.arange(len(modes))
     with_templates = any(m.get("template_detection_rate") is not None for m in modes)
     width = 0.4 if with_templates else 0.8
-    axes[1].bar(x - width / 2 * with_templates, det, width, color=colors, label="spectral")
+    at = x - width / 2 * with_templates
+    axes[1].bar(at, det, width, color=colors, label="spectral (graph traversal)")
+    among_all = [m.get("detection_rate_all_modes") for m in modes]
+    if any(v is not None for v in among_all):
+        axes[1].plot(
+            at,
+            [np.nan if v is None else v for v in among_all],
+            "k_",
+            markersize=12,
+            markeredgewidth=2,
+            label="spectral, among all modes",
+        )
     if with_templates:
         tem = [m.get("template_detection_rate") or 0 for m in modes]
         axes[1].bar(
             x + width / 2, tem, width, color=colors, alpha=0.45, hatch="//", label="templates"
         )
-        axes[1].legend(fontsize=8)
+    axes[1].legend(fontsize=8)
     axes[1].set_xticks(x, [f"M{m['id']}" for m in modes])
     axes[1].set_ylim(0, 1.05)
     axes[1].set_title("mode detection (green: success, red: failure modes)")

@@ -411,7 +411,7 @@ class Run:
         return model
 
     def evaluate(self) -> dict:
-        from manigraph.policies.evaluation import mode_detection, oracle_agreement
+        from manigraph.policies.evaluation import oracle_agreement
         from manigraph.policies.training import load_policy
 
         p = self.path("evaluation.json")
@@ -424,15 +424,19 @@ class Run:
         # Every policy's executions, the random recovery's too: its odd states test the oracle.
         pairs = [tuple(v) for b in base.values() for v in b["oracle_verdicts"]]
         pairs += ev.oracle_verdicts
-        train, held = self.explorations()
-        labels = json.loads(self.path("mode_labels.json").read_text())
-        out = {
-            "rl": rl,
-            "oracle": oracle_agreement(pairs),
-            "modes": mode_detection(self.graph(), train, labels, held),
-        }
+        out = {"rl": rl, "oracle": oracle_agreement(pairs)}
         write_json(p, out)
         return out
+
+    def mode_detection(self) -> list[dict]:
+        """Held-out mode detection (``policies.evaluation.mode_detection``), computed afresh
+        for each report (no simulation, under a second), so that a report always shows what
+        this version's detectors make of the folder's graph and explorations."""
+        from manigraph.policies.evaluation import mode_detection
+
+        train, held = self.explorations()
+        labels = json.loads(self.path("mode_labels.json").read_text())
+        return mode_detection(self.graph(), train, labels, held)
 
     def report(self) -> dict:
         from manigraph.pipeline.figures import plot_manipulation_graph, plot_rates, plot_similarity
@@ -446,6 +450,7 @@ class Run:
         }
         policies["rl"] = {k: v for k, v in ev["rl"].items() if k != "oracle_verdicts"}
         policies["rl"]["algo"] = self.options.algo
+        modes = self.mode_detection()
         joint = seg["by_modality_set"][0]
         report = {
             "manigraph_version": __version__,
@@ -460,7 +465,7 @@ class Run:
             },
             "skill_graph": {"nodes": sg.num_skills, "edges": len(sg.edges)},
             "goal_detection": self.goals(),
-            "modes": ev["modes"],
+            "modes": modes,
             "manipulation_graph": {"modes": g.num_modes, "goal_skill": g.goal_skill},
             "oracle": ev["oracle"],
             "policies": policies,
@@ -470,10 +475,10 @@ class Run:
         train, _ = self.explorations()
         feats = train.discovery_features()  # what the modes were clustered from
         labels = np.array(json.loads(self.path("mode_labels.json").read_text()))
-        names = {m["id"]: f"M{m['id']} {m['state'][:18]}" for m in ev["modes"]}
+        names = {m["id"]: f"M{m['id']} {m['state'][:18]}" for m in modes}
         plot_similarity(self.path("similarity.png"), feats, labels, names)
         plot_manipulation_graph(self.path("manipulation_graph.png"), g)
-        plot_rates(self.path("rates.png"), policies, ev["modes"], joint["events"])
+        plot_rates(self.path("rates.png"), policies, modes, joint["events"])
         with atomic_path(self.path("report.md")) as tmp:
             tmp.write_text(render_markdown(report))
         return report
@@ -528,11 +533,14 @@ def render_markdown(r: dict) -> str:
         *_goal_lines(r["goal_detection"]),
         f"## Modes: {len(r['modes'])} ({sum(m['kind'] == 'success' for m in r['modes'])} success)",
         "",
-        "Held-out detection by the manipulation graph's (spectral) mode detector, and by",
-        "contact-state templates (002) learned from the same modes' region patterns.",
+        "Held-out detection by the manipulation graph's (spectral) mode detector as graph",
+        "traversal judges (against the success and failure modes of the skill just run), the",
+        "same detector among all modes, and contact-state templates (002) learned from the",
+        "same modes' region patterns.",
         "",
-        "| mode | kind | skills | ground-truth state | held-out detection | templates |",
-        "|---|---|---|---|---|---|",
+        "| mode | kind | skills | ground-truth state | held-out detection | among all modes "
+        "| templates |",
+        "|---|---|---|---|---|---|---|",
     ]
     for m in r["modes"]:
         d = (
@@ -540,9 +548,11 @@ def render_markdown(r: dict) -> str:
             if m["detection_rate"] is None
             else f"{m['detection_rate']:.0%} of {m['explorations']}"
         )
-        t = m.get("template_detection_rate")
-        t = "n/a" if t is None else f"{t:.0%}"
-        lines.append(f"| M{m['id']} | {m['kind']} | {m['skills']} | {m['state']} | {d} | {t} |")
+        a, t = m.get("detection_rate_all_modes"), m.get("template_detection_rate")
+        a, t = ("n/a" if v is None else f"{v:.0%}" for v in (a, t))
+        lines.append(
+            f"| M{m['id']} | {m['kind']} | {m['skills']} | {m['state']} | {d} | {a} | {t} |"
+        )
     o = r["oracle"]
     lines += [
         "",
