@@ -337,7 +337,9 @@ class UnscrewTask(Task):
     #: The probe runs the turn and the skill after it: after the turn, the blade resting at
     #: the head's far end (where PPO learned to land it) read like the turn's success on the
     #: world contact where the graph's modes told the turn's success from a failed insert
-    #: (seed 1: 4 of 5 learned recoveries confirmed so, the twists then failed).
+    #: (seed 1: 4 of 5 learned recoveries confirmed so, the twists then failed). Not enough
+    #: everywhere: with seed 2 a landing at the head's end ends the turn and the insert in the
+    #: insert's success mode, and only the first twist shows the blade off the head.
     probe_skills = 2
     #: The blade beside the head pushes on it with 0.2 +- 0.2 N and 0.02 +- 0.02 N m (40 failure
     #: starts); those tell how far off the screw is (a linear fit: 0.28 mm rms), but per 10 N and

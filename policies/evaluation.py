@@ -202,7 +202,7 @@ def mode_detection(graph: ManipulationGraph, train, train_labels, held_out):
     classified against the success and failure modes of the skill just run,
     ``ManipulationGraph.judge``, as the oracle judges), and beside it the verdict among all
     the graph's modes (``detection_rate_all_modes``: unscrewing's twists explored, with seed
-    2, nearer a landing's failure than their own success, which the traversal never weighs
+    2, nearer other skills' modes than their own success, which the traversal never weighs
     against them). (The state before the
     first skill is explored too and counts as that skill's: the grasp's empty hand up high
     before the reach and at the table after a reach whose thumb missed share skill and
