@@ -428,18 +428,9 @@ class Run:
         write_json(p, out)
         return out
 
-    def mode_detection(self) -> list[dict]:
-        """Held-out mode detection (``policies.evaluation.mode_detection``), computed afresh
-        for each report (no simulation, under a second), so that a report always shows what
-        this version's detectors make of the folder's graph and explorations."""
-        from manigraph.policies.evaluation import mode_detection
-
-        train, held = self.explorations()
-        labels = json.loads(self.path("mode_labels.json").read_text())
-        return mode_detection(self.graph(), train, labels, held)
-
     def report(self) -> dict:
         from manigraph.pipeline.figures import plot_manipulation_graph, plot_rates, plot_similarity
+        from manigraph.policies.evaluation import mode_detection
 
         seg = self.segmentation()
         sg = self.skill_graph()
@@ -450,7 +441,11 @@ class Run:
         }
         policies["rl"] = {k: v for k, v in ev["rl"].items() if k != "oracle_verdicts"}
         policies["rl"]["algo"] = self.options.algo
-        modes = self.mode_detection()
+        # Mode detection is computed afresh for each report (no simulation, under a second):
+        # a report shows what this version's detectors make of the folder's graph.
+        train, held = self.explorations()
+        labels = json.loads(self.path("mode_labels.json").read_text())
+        modes = mode_detection(g, train, labels, held)
         joint = seg["by_modality_set"][0]
         report = {
             "manigraph_version": __version__,
@@ -472,11 +467,9 @@ class Run:
             "files": {"graph": "graph.json", "model": "rl/model.zip"},
         }
         write_json(self.path("report.json"), report)
-        train, _ = self.explorations()
         feats = train.discovery_features()  # what the modes were clustered from
-        labels = np.array(json.loads(self.path("mode_labels.json").read_text()))
         names = {m["id"]: f"M{m['id']} {m['state'][:18]}" for m in modes}
-        plot_similarity(self.path("similarity.png"), feats, labels, names)
+        plot_similarity(self.path("similarity.png"), feats, np.array(labels), names)
         plot_manipulation_graph(self.path("manipulation_graph.png"), g)
         plot_rates(self.path("rates.png"), policies, modes, joint["events"])
         with atomic_path(self.path("report.md")) as tmp:
