@@ -186,11 +186,11 @@ def confirm_by_probe(
     mode is also a failure mode of the skill after it shows nothing that skill needs (the
     unscrew's 0.2 s turn leaves the blade as a failed insert does, wherever along the slot it
     sits): the probe runs the skill after it too, and so on, and the last one's success is
-    what confirms; so it does for the task's ``probe_skills`` next skills at least (see
-    :class:`~manigraph.envs.tasks.UnscrewTask`). A next skill whose success mode is a failure
-    mode of the pending one is not run (its success would confirm that failure). Otherwise
-    the explorations run here, in ``posture`` (the skill's grip, force and orientation, see
-    :meth:`~manigraph.envs.driver.Driver.skill_posture`).
+    what confirms; so it does for as many next skills as the task's ``probe_length`` asks at
+    least (see :class:`~manigraph.envs.tasks.UnscrewTask`). A next skill whose success mode is
+    a failure mode of the pending one is not run (its success would confirm that failure).
+    Otherwise the explorations run here, in ``posture`` (the skill's grip, force and
+    orientation, see :meth:`~manigraph.envs.driver.Driver.skill_posture`).
     The probe's reward terms are added to the step's and its verdicts replace the step's.
     Returns ``judgement``, updated in place.
     """
@@ -201,6 +201,7 @@ def confirm_by_probe(
     steps = plan or []
     rotations = explores_rotations(episode.config)
     at = next((k for k, p in enumerate(steps) if p.skill == pending), len(steps))
+    least = episode.task.probe_length(steps, at) if at < len(steps) else 0
     ran = 0
     while at + 1 < len(steps):
         this, after = steps[at], steps[at + 1]
@@ -217,7 +218,7 @@ def confirm_by_probe(
         _press_as_demonstrated(episode, after, travel[:3])
         shown, posture, at, ran = after.skill, None, at + 1, ran + 1
         rest = steps[at + 1 :]
-        enough = ran >= episode.task.probe_skills
+        enough = ran >= least
         if not rest or (enough and not _success_fails(graph, after.skill, rest[0].skill)):
             break
         # As mode discovery went on: after the explorations of this skill.

@@ -148,7 +148,8 @@ class Task:
     recovery_skips_ahead: bool = True
     #: How many of the plan's next skills a recovery's probe runs at least before its
     #: explorations judge the last one (``envs.exploration.confirm_by_probe``; it runs more
-    #: where a skill's success shows nothing the one after it needs).
+    #: where a skill's success shows nothing the one after it needs, and where the task's
+    #: :meth:`probe_length` asks for more).
     probe_skills: int = 1
     #: How a learned recovery acts: ``"recovery"``, 2 mm steps of the hand's force-position
     #: controller (``envs.driver``), or ``"retry"``, corrective retries of the failed skill
@@ -194,6 +195,11 @@ class Task:
 
     def physics_update(self, sim: Simulation) -> None:
         """Per-frame changes of the world's own physics (e.g. thread stiction)."""
+
+    def probe_length(self, plan: list, at: int) -> int:
+        """How many skills of ``plan`` (:class:`~manigraph.skills.PlannedSkill` s) after index
+        ``at``, the skill a recovery is confirmed for, its probe runs at least."""
+        return self.probe_skills
 
 
 class GraspTask(Task):
@@ -334,17 +340,31 @@ class UnscrewTask(Task):
     #: A retried landing reads, on its way down, like the turn's success: skipping ahead, the
     #: probe then left the turn out and its insert started with the blade across the slot.
     recovery_skips_ahead = False
-    #: The probe runs the turn and the skill after it: after the turn, the blade resting at
-    #: the head's far end (where PPO learned to land it) read like the turn's success on the
-    #: world contact where the graph's modes told the turn's success from a failed insert
-    #: (seed 1: 4 of 5 learned recoveries confirmed so, the twists then failed). Not enough
-    #: everywhere: with seed 2 a landing at the head's end ends the turn and the insert in the
-    #: insert's success mode, and only the first twist shows the blade off the head.
+    #: The probe runs the turn and the skill after it at least: after the turn, the blade
+    #: resting at the head's far end (where PPO learned to land it) read like the turn's
+    #: success on the world contact where the graph's modes told the turn's success from a
+    #: failed insert (seed 1: 4 of 5 learned recoveries confirmed so, the twists then failed).
     probe_skills = 2
     #: The blade beside the head pushes on it with 0.2 +- 0.2 N and 0.02 +- 0.02 N m (40 failure
     #: starts); those tell how far off the screw is (a linear fit: 0.28 mm rms), but per 10 N and
     #: per N m they were inputs of 0.02 to the policy network.
     wrist_units = (0.25, 0.025)
+
+    def probe_length(self, plan: list, at: int) -> int:
+        """Through the first skill after the insert, the plan's furthest move down (the blade
+        re-entering the slot), where that is ahead: a landing 2-6 mm off the head's centre
+        ends the turn and the insert in the insert's success mode (seed 2), and only the
+        first twist shows the blade off the head. Judged after that twist, retries landed
+        along the slot agree with ground truth (the rest of the plan run open loop after
+        them, ``benches/unscrew_probe_agreement.py``) in 20 of 23 with seed 0's graph (3
+        good landings refused; after the turn and insert: 16, 7 bad ones confirmed), 5 of 5
+        with seed 1's (2, 3 refused) and 4 of 4 with seed 2's (2, 2 confirmed). (The plans
+        differ: seed 2 turns in two skills before its insert, seed 1 twists as it inserts,
+        so no count of skills fits all.)"""
+        moves = [b.target[2] - a.target[2] for a, b in zip(plan, plan[1:], strict=False)]
+        insert = int(np.argmin(moves)) + 1 if moves else 0
+        through = min(insert + 1, len(plan) - 1) - at
+        return max(self.probe_skills, through)
 
     def scene(self, perturbation: Perturbation = NOMINAL) -> Scene:
         return scenes.unscrew_scene(

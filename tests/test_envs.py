@@ -290,18 +290,19 @@ def test_an_unscrew_retry_by_the_screws_offset_is_probed_from_the_turn_on():
     env.close()
 
 
-def test_an_unscrew_probe_runs_the_turn_and_the_insert_whatever_the_graph(monkeypatch):
+def test_an_unscrew_probe_runs_through_the_first_twist_whatever_the_graph(monkeypatch):
     """Seed 1's graph told the turn's success from a failed insert, so the probe stopped after
     the turn, and a blade resting at the head's far end read like the turn's success (4 of 5
-    learned recoveries confirmed so; the twists then failed). The probe runs two skills
-    (``UnscrewTask.probe_skills``): with no skill's success taken for another's failure, as
-    in that graph, it still runs the turn, then the insert, and the insert's verdict counts."""
+    learned recoveries confirmed so; the twists then failed). The probe runs through the
+    first twist after the insert (``UnscrewTask.probe_length``): with no skill's success
+    taken for another's failure, as in that graph, it still runs the turn, the insert and
+    the twist after it, and the twist's verdict counts."""
     from manigraph.envs import exploration
 
     monkeypatch.setattr(exploration, "_success_fails", lambda graph, skill, other: False)
     env = gym.make("manigraph/UnscrewRetry-v0")
     u = env.unwrapped
-    _, turn, insert = (p.skill for p in u.plan[:3])
+    _, turn, insert, twist = (p.skill for p in u.plan[:4])
     _, info = env.reset(seed=1003)
     ep = u.episode
     assert info["failure_start"]
@@ -309,8 +310,48 @@ def test_an_unscrew_probe_runs_the_turn_and_the_insert_whatever_the_graph(monkey
     action[0] = ep.perturbation.object_offset[0] / ep.task.retry_extents.displacement[0]
     _, _, terminated, _, info = env.step(action)
     probe = [name for name, _ in ep.motions if name.startswith("confirm_")]
-    assert probe == [f"confirm_{turn}", f"confirm_{insert}"]
-    assert terminated and info["oracle_success"] and info["skill"] == insert
+    assert probe == [f"confirm_{turn}", f"confirm_{insert}", f"confirm_{twist}"]
+    assert terminated and info["oracle_success"] and info["skill"] == twist
+    env.close()
+
+
+def _rest_of_plan_succeeds(env) -> bool:
+    """Ground truth (test harness only): the plan's skills after the failed one, run open loop
+    from here with the explorations after each, as the open-loop replay does, loosen the
+    screw."""
+    from manigraph.envs.control import Motion
+    from manigraph.envs.exploration import explore
+
+    ep, plan = env.episode, env.plan
+    for this, after in zip(plan, plan[1:], strict=False):
+        travel = after.target - this.target
+        ep.run(Motion("rest", ep.controller.pose + travel, after.duration, after.grip))
+        explore(ep, rotations=True)
+    return bool(ep.recording().success)
+
+
+def test_an_unscrew_landing_2_mm_past_the_head_centre_is_refused_by_the_first_twist():
+    """A retry that lands the blade 2.3 mm past the head's centre along the slot passes the
+    turn and the insert (their explorations end in the insert's success mode; a probe of those
+    two confirmed it), but the first twist after them shows the blade off the head: refused.
+    Ground truth agrees: the rest of the plan, run open loop from that landing, leaves the
+    screw tight, and from the centred landing loosens it."""
+    env = gym.make("manigraph/UnscrewRetry-v0")
+    u = env.unwrapped
+    twist = u.plan[3].skill
+    for past, succeeds in ((0.002, False), (0.0, True)):
+        _, info = env.reset(seed=1003)
+        ep = u.episode
+        assert info["failure_start"]
+        action = np.zeros(6, np.float32)
+        along = ep.perturbation.object_offset[0] + past
+        action[0] = along / ep.task.retry_extents.displacement[0]
+        _, _, terminated, _, info = env.step(action)
+        assert terminated == info["oracle_success"] == succeeds, f"{past}"
+        assert f"confirm_{twist}" in [name for name, _ in ep.motions], f"{past}"
+        env.reset(seed=1003)
+        u.apply(action)
+        assert _rest_of_plan_succeeds(u) == succeeds, f"{past}"
     env.close()
 
 

@@ -238,8 +238,8 @@ def test_a_retry_lands_the_blade_again_along_the_slot_and_the_screw_comes_loose(
     """Unscrewing recovers by retries too: with the screw off along its slot, the blade lands
     beside the head and the oracle sees the first skill fail. A retry displaced by the screw's
     offset (ground truth, test harness only) lands it on the head, is confirmed, and the rest of
-    the graph turns the screw loose. The probe of a landing runs the turn and the insert (the
-    turn's success is also how an insert fails) and is judged by the exploration detector: 2
+    the graph turns the screw loose. The probe of a landing runs the turn, the insert and the
+    first twist (``UnscrewTask.probe_length``) and is judged by the exploration detector: 2
     mm further the twisting exploration's torque shows the blade sitting badly in the slot
     and it is not confirmed (by the window detector it was, and the later twists walked the
     blade out of the slot)."""
@@ -297,7 +297,9 @@ def test_after_a_recovery_skills_are_judged_on_the_contact_with_the_world():
         result, _ = replay.GraphReplay(plan, graph, recovery=policy, judge="exploration").run(ep)
     finally:
         ep.close()
-    assert result.runs[0].recovered and asked == [plan[0].skill]
+    # Asked for the landing only (its first retries' probes read the first twist as a failed
+    # landing, the blade in the slot and the screw turning: refused until the fourth).
+    assert result.runs[0].recovered and set(asked) == {plan[0].skill}
     later = result.runs[1:]
     assert later and later[-1].skill == graph.goal_skill  # the twists, up to the goal's
     assert all(r.goal_detected and not r.novel for r in later)
