@@ -197,8 +197,8 @@ class Task:
         """Per-frame changes of the world's own physics (e.g. thread stiction)."""
 
     def probe_length(self, plan: list, at: int) -> int:
-        """How many skills of ``plan`` (:class:`~manigraph.skills.PlannedSkill` s) after index
-        ``at``, the skill a recovery is confirmed for, its probe runs at least."""
+        """How many skills of ``plan`` (a list of :class:`~manigraph.skills.PlannedSkill`)
+        after index ``at``, the skill a recovery is confirmed for, its probe runs at least."""
         return self.probe_skills
 
 
@@ -357,10 +357,10 @@ class UnscrewTask(Task):
         first twist shows the blade off the head. Judged after that twist, retries landed
         along the slot agree with ground truth (the rest of the plan run open loop after
         them, ``benches/unscrew_probe_agreement.py``) in 20 of 23 with seed 0's graph (3
-        good landings refused; after the turn and insert: 16, 7 bad ones confirmed), 5 of 5
-        with seed 1's (2, 3 refused) and 4 of 4 with seed 2's (2, 2 confirmed). (The plans
-        differ: seed 2 turns in two skills before its insert, seed 1 twists as it inserts,
-        so no count of skills fits all.)"""
+        good landings refused; after the turn and insert: 16, 7 bad ones confirmed), 16 of
+        16 with seed 1's (13, 3 refused) and 12 of 16 with seed 2's (7, 9 confirmed). (The
+        plans differ: seed 2 turns in two skills before its insert, seed 1 twists as it
+        inserts, so no count of skills fits all.)"""
         moves = [b.target[2] - a.target[2] for a, b in zip(plan, plan[1:], strict=False)]
         insert = int(np.argmin(moves)) + 1 if moves else 0
         through = min(insert + 1, len(plan) - 1) - at
