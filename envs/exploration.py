@@ -201,7 +201,7 @@ def confirm_by_probe(
     steps = plan or []
     rotations = explores_rotations(episode.config)
     at = next((k for k, p in enumerate(steps) if p.skill == pending), len(steps))
-    least = episode.task.probe_length(steps, at) if at < len(steps) else 0
+    least = episode.task.probe_length(steps, at)
     ran = 0
     while at + 1 < len(steps):
         this, after = steps[at], steps[at + 1]

@@ -297,9 +297,10 @@ def test_after_a_recovery_skills_are_judged_on_the_contact_with_the_world():
         result, _ = replay.GraphReplay(plan, graph, recovery=policy, judge="exploration").run(ep)
     finally:
         ep.close()
-    # Asked for the landing only (its first retries' probes read the first twist as a failed
-    # landing, the blade in the slot and the screw turning: refused until the fourth).
-    assert result.runs[0].recovered and set(asked) == {plan[0].skill}
+    # Asked for the landing only, four times: the first three retries' probes read the first
+    # twist as a failed landing, the blade in the slot and the screw turning (a known false
+    # refusal of the probe through the twist; asked once when the probe stopped at the insert).
+    assert result.runs[0].recovered and asked == [plan[0].skill] * 4
     later = result.runs[1:]
     assert later and later[-1].skill == graph.goal_skill  # the twists, up to the goal's
     assert all(r.goal_detected and not r.novel for r in later)
