@@ -202,7 +202,7 @@ def confirm_by_probe(
     rotations = explores_rotations(episode.config)
     at = next((k for k, p in enumerate(steps) if p.skill == pending), len(steps))
     least = episode.task.probe_length(steps, at)
-    ran = 0
+    start = at
     while at + 1 < len(steps):
         this, after = steps[at], steps[at + 1]
         # Its success would show nothing of the pending skill: the release's empty hand on
@@ -216,9 +216,9 @@ def confirm_by_probe(
         )
         episode.run(motion, _too_hard)
         _press_as_demonstrated(episode, after, travel[:3])
-        shown, posture, at, ran = after.skill, None, at + 1, ran + 1
+        shown, posture, at = after.skill, None, at + 1
         rest = steps[at + 1 :]
-        enough = ran >= least
+        enough = at - start >= least
         if not rest or (enough and not _success_fails(graph, after.skill, rest[0].skill)):
             break
         # As mode discovery went on: after the explorations of this skill.
