@@ -340,31 +340,22 @@ class UnscrewTask(Task):
     #: A retried landing reads, on its way down, like the turn's success: skipping ahead, the
     #: probe then left the turn out and its insert started with the blade across the slot.
     recovery_skips_ahead = False
-    #: The probe runs the turn and the skill after it at least: after the turn, the blade
-    #: resting at the head's far end (where PPO learned to land it) read like the turn's
-    #: success on the world contact where the graph's modes told the turn's success from a
-    #: failed insert (seed 1: 4 of 5 learned recoveries confirmed so, the twists then failed).
-    probe_skills = 2
     #: The blade beside the head pushes on it with 0.2 +- 0.2 N and 0.02 +- 0.02 N m (40 failure
     #: starts); those tell how far off the screw is (a linear fit: 0.28 mm rms), but per 10 N and
     #: per N m they were inputs of 0.02 to the policy network.
     wrist_units = (0.25, 0.025)
 
     def probe_length(self, plan: list, at: int) -> int:
-        """Through the first skill after the insert, the plan's furthest move down (the blade
-        re-entering the slot), where that is ahead: a landing 2-6 mm off the head's centre
-        ends the turn and the insert in the insert's success mode (seed 2), and only the
-        first twist shows the blade off the head. Judged after that twist, retries landed
-        along the slot agree with ground truth (the rest of the plan run open loop after
-        them, ``benches/unscrew_probe_agreement.py``) in 20 of 23 with seed 0's graph (3
-        good landings refused; after the turn and insert: 16, 7 bad ones confirmed), 16 of
-        16 with seed 1's (13, 3 refused) and 12 of 16 with seed 2's (7, 9 confirmed). (The
-        plans differ: seed 2 turns in two skills before its insert, seed 1 twists as it
-        inserts, so no count of skills fits all.)"""
-        moves = [b.target[2] - a.target[2] for a, b in zip(plan, plan[1:], strict=False)]
-        insert = int(np.argmin(moves)) + 1 if moves else 0
-        through = min(insert + 1, len(plan) - 1) - at
-        return max(self.probe_skills, through)
+        """Through the rest of the plan: a landing that reads as success after the turn, the
+        insert or the first twist can still fail a later twist (the blade at the head's end
+        walked out of the slot). Judged by their last skill, retries landed along the slot
+        agree with ground truth (the rest of the plan run open loop after them,
+        ``benches/unscrew_probe_agreement.py``) in 23 of 24 with seed 0's graph, 24 of 24 with
+        seed 1's and 15 of 16 with seed 2's, no bad landing confirmed; probes through the
+        first twist after the insert agreed in 21 of 24, 24 of 24 and 12 of 16 (seed 2: 4 bad
+        landings confirmed, and PPO learned to land there), through the turn and the insert
+        less. A confirmed retry's probe takes about 1.5 times as long (seed 2: 19 s, 13 s)."""
+        return len(plan) - 1 - at
 
     def scene(self, perturbation: Perturbation = NOMINAL) -> Scene:
         return scenes.unscrew_scene(

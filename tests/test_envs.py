@@ -290,28 +290,29 @@ def test_an_unscrew_retry_by_the_screws_offset_is_probed_from_the_turn_on():
     env.close()
 
 
-def test_an_unscrew_probe_runs_through_the_first_twist_whatever_the_graph(monkeypatch):
+def test_an_unscrew_probe_runs_through_the_rest_of_the_plan_whatever_the_graph(monkeypatch):
     """Seed 1's graph told the turn's success from a failed insert, so the probe stopped after
     the turn, and a blade resting at the head's far end read like the turn's success (4 of 5
-    learned recoveries confirmed so; the twists then failed). The probe runs through the
-    first twist after the insert (``UnscrewTask.probe_length``): with no skill's success
-    taken for another's failure, as in that graph, it still runs the turn, the insert and
-    the twist after it, and the twist's verdict counts."""
+    learned recoveries confirmed so; the twists then failed); with seed 2's, a probe through
+    the first twist confirmed landings from which a later twist failed. The probe runs the
+    rest of the plan (``UnscrewTask.probe_length``): with no skill's success taken for
+    another's failure, as in that graph, it still runs every skill after the landing, and the
+    last one's verdict counts."""
     from manigraph.envs import exploration
 
     monkeypatch.setattr(exploration, "_success_fails", lambda graph, skill, other: False)
     env = gym.make("manigraph/UnscrewRetry-v0")
     u = env.unwrapped
-    _, turn, insert, twist = (p.skill for p in u.plan[:4])
+    rest = [p.skill for p in u.plan[1:]]
     _, info = env.reset(seed=1003)
     ep = u.episode
-    assert info["failure_start"]
+    assert info["failure_start"] and len(rest) >= 4
     action = np.zeros(6, np.float32)
     action[0] = ep.perturbation.object_offset[0] / ep.task.retry_extents.displacement[0]
     _, _, terminated, _, info = env.step(action)
     probe = [name for name, _ in ep.motions if name.startswith("confirm_")]
-    assert probe == [f"confirm_{turn}", f"confirm_{insert}", f"confirm_{twist}"]
-    assert terminated and info["oracle_success"] and info["skill"] == twist
+    assert probe == [f"confirm_{skill}" for skill in rest]
+    assert terminated and info["oracle_success"] and info["skill"] == rest[-1]
     env.close()
 
 
@@ -330,10 +331,10 @@ def _rest_of_plan_succeeds(env) -> bool:
     return bool(ep.recording().success)
 
 
-def test_an_unscrew_landing_2_mm_past_the_head_centre_is_refused_by_the_first_twist():
+def test_an_unscrew_landing_2_mm_past_the_head_centre_is_refused_by_the_probe():
     """A retry that lands the blade 2.3 mm past the head's centre along the slot passes the
     turn and the insert (their explorations end in the insert's success mode; a probe of those
-    two confirmed it), but the first twist after them shows the blade off the head: refused.
+    two confirmed it), but the twists after them show the blade off the head: refused.
     Ground truth agrees: the rest of the plan, run open loop from that landing, leaves the
     screw tight, and from the centred landing loosens it."""
     env = gym.make("manigraph/UnscrewRetry-v0")
