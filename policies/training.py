@@ -4,11 +4,13 @@ Hyperparameters come from one TOML file per algorithm (``configs/rl/ppo.toml``,
 ``configs/rl/sac.toml``), keyed by environment id, validated here: an unknown key, a wrong type
 or an out-of-range value raises :class:`TrainingConfigError` naming it. A run folder holds the
 policy (``model.zip``: the best by the oracle's judgement of deterministic episodes, see
-``SELECTION_EVERY``), the latest training state (``last.zip``; training again into the same
-folder resumes from it), periodic checkpoints, TensorBoard logs (when ``tensorboard`` is
-installed) and ``progress.json``. Each policy file also records how many of its training
-episodes started at each skill's failure (``TRAINED_AT``): evaluation lets it recover only
-those skills' failures (``trained_skills``), and retries others with +1 N.
+``SELECTION_EVERY``), the latest training state (``last.zip``, saved between updates every
+20th of the run and at its end, SAC's replay buffer beside it in ``replay_buffer.pkl``;
+training again into the same folder resumes from it, so a run cut short loses at most a 20th),
+periodic checkpoints, TensorBoard logs (when ``tensorboard`` is installed) and
+``progress.json``. Each policy file also records how many of its training episodes started at
+each skill's failure (``TRAINED_AT``): evaluation lets it recover only those skills' failures
+(``trained_skills``), and retries others with +1 N.
 
 A policy file that is not one (cut short, another algorithm's or environment's) raises
 :class:`PolicyFileError` naming it.
@@ -74,6 +76,14 @@ _NON_NEGATIVE = {"strict_probe_timesteps"}
 STRICT_PROBE = {"probe_detector": "exploration"}
 #: A strict-probe phase's subfolder of the run folder.
 STRICT_DIR = "strict"
+#: An off-policy model's replay buffer, beside its ``last.zip``.
+REPLAY_BUFFER = "replay_buffer.pkl"
+
+
+def progress_every(total_timesteps: int) -> int:
+    """How many steps apart training shows its progress and saves its state: a 20th of the
+    run, 1,000 at most."""
+    return min(1000, max(total_timesteps // 20, 1))
 
 
 class TrainingConfigError(ValueError):
@@ -101,6 +111,20 @@ def _load_model(cls, path: Path, **kwargs):
         f"{path}: not a {cls.__name__} policy {what} ({reason}); "
         "delete it, or the run folder's rl/, to train again"
     )
+
+
+def _load_replay_buffer(model, path: Path) -> None:
+    """An off-policy model's saved replay buffer, where there is one; one that is not a
+    replay buffer is a :class:`PolicyFileError` naming it."""
+    if not (hasattr(model, "load_replay_buffer") and path.exists()):
+        return
+    try:
+        model.load_replay_buffer(path)
+    except Exception as e:  # SB3 unpickles it: a corrupt file can raise almost anything
+        raise PolicyFileError(
+            f"{path}: not a replay buffer ({type(e).__name__}: {e}); "
+            "delete it to resume without it, or the run folder's rl/ to train again"
+        ) from None
 
 
 def config_path(algo: str) -> Path:
@@ -227,7 +251,8 @@ class _KeepBest:
             def _on_training_start(self) -> None:
                 state = out / "best.json"
                 self.best = json.loads(state.read_text())["score"] if state.exists() else -1
-                self.next = self.num_timesteps + every
+                # Resumed: on the schedule of a run that was not cut short.
+                self.next = (self.num_timesteps // every + 1) * every
                 self.scored = -1
 
             def _on_step(self) -> bool:
@@ -266,8 +291,17 @@ class _Progress:
 
         class Progress(BaseCallback):
             def _on_training_start(self) -> None:
-                self.t0, self.last, self.successes, self.rows = time.perf_counter(), 0, [], []
-                self.every = min(1000, max(total // 20, 1))
+                self.successes, self.every = [], progress_every(total)
+                self.last = n = self.num_timesteps
+                # Resumed: the rows up to where it resumes, counted on from there.
+                try:
+                    old = json.loads(log.read_text()) if n and log.exists() else []
+                    self.rows = [r for r in old if r["timesteps"] <= n]
+                except (ValueError, KeyError, TypeError):
+                    self.rows = []  # not this module's log: it starts again
+                done = self.rows[-1] if self.rows else {"episodes": 0, "seconds": 0.0}
+                self.episodes0 = done["episodes"]
+                self.t0 = time.perf_counter() - done["seconds"]
 
             def _on_step(self) -> bool:
                 for info in self.locals.get("infos", []):
@@ -279,11 +313,14 @@ class _Progress:
                     rate = float(np.mean(self.successes[-50:])) if self.successes else 0.0
                     row = {
                         "timesteps": n,
-                        "episodes": len(self.successes),
+                        "episodes": self.episodes0 + len(self.successes),
                         "recent_success_rate": rate,
                         "seconds": time.perf_counter() - self.t0,
                     }
                     self.rows.append(row)
+                    from manigraph.io import write_json
+
+                    write_json(log, self.rows)  # as it goes: a run cut short keeps its log
                     if show:
                         print(
                             f"\r  training {n}/{total} steps, {row['episodes']} episodes, "
@@ -295,15 +332,50 @@ class _Progress:
                 return True
 
             def _on_training_end(self) -> None:
-                self.last = -(10**9)
-                self._on_step()  # the final row
+                if not self.rows or self.rows[-1]["timesteps"] != self.num_timesteps:
+                    self.last = -(10**9)
+                    self._on_step()  # the final row, written
                 if show:
                     print(file=sys.stderr)
-                from manigraph.io import write_json
-
-                write_json(log, self.rows)
 
         return Progress()
+
+
+def _save_training_state(model, last: Path) -> None:
+    """``model`` to ``last`` (``last.zip``), where training resumes; an off-policy model's replay
+    buffer first, beside it: a save cut short between the two leaves the previous model with a
+    newer buffer, which SAC trains on as well."""
+    from manigraph.io import atomic_path
+
+    if hasattr(model, "save_replay_buffer"):
+        with atomic_path(last.with_name(REPLAY_BUFFER)) as tmp:
+            model.save_replay_buffer(tmp)
+    with atomic_path(last) as tmp:
+        model.save(tmp)
+
+
+class _SaveForResume:
+    """A callback saving the training state (``stamp``-ed, :func:`_save_training_state`) at
+    the first rollout start after every ``every`` steps: between updates, where a resumed run
+    goes on as this one would have (less the random state, which SB3 does not save)."""
+
+    def __new__(cls, last: Path, every: int, stamp):
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        class SaveForResume(BaseCallback):
+            def _on_training_start(self) -> None:
+                self.saved = self.num_timesteps
+
+            def _on_rollout_start(self) -> None:
+                if self.num_timesteps - self.saved >= every:
+                    self.saved = self.num_timesteps
+                    stamp(self.model)
+                    _save_training_state(self.model, last)
+
+            def _on_step(self) -> bool:
+                return True
+
+        return SaveForResume()
 
 
 def train(
@@ -390,6 +462,7 @@ class _Phase:
         resume = last_path.exists()
         if resume:
             model = _load_model(cls, last_path, env=env)
+            _load_replay_buffer(model, last_path.with_name(REPLAY_BUFFER))
             remaining = total_timesteps - model.num_timesteps
         elif start is not None:
             model = _load_model(cls, start, env=env, tensorboard_log=tb)
@@ -424,14 +497,14 @@ class _Phase:
             progress = _Progress(total_timesteps, out / "progress.json", self.show)
             starts = _StartCounts(model, env)
             keep = _KeepBest(judge, out, SELECTION_EVERY[self.kind], starts.stamp)
+            saves = _SaveForResume(last_path, progress_every(total_timesteps), starts.stamp)
             model.learn(
                 remaining,
-                callback=CallbackList([checkpoints, progress, keep]),
+                callback=CallbackList([checkpoints, progress, keep, saves]),
                 reset_num_timesteps=not resume,
             )
             starts.stamp(model)
-            with atomic_path(last_path) as tmp:
-                model.save(tmp)  # where training resumes
+            _save_training_state(model, last_path)
         # The policy to use: the best by the oracle's own judgement, not the last one; trained
         # before, too (a strict phase after this one replaces model.zip, not best.zip).
         if (out / "best.zip").exists():

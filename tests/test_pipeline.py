@@ -249,6 +249,49 @@ def test_sac_trains_a_recovery_policy_against_the_oracle(tiny_peg_run, tmp_path)
         env.close()
 
 
+def test_training_cut_short_resumes_from_its_last_save(tiny_peg_run, tmp_path, monkeypatch):
+    """Training saves its state between updates every 20th of the run (``last.zip``, SAC's
+    replay buffer beside it, the progress log as it goes): a run cut short, here by an error
+    at step 40 of 60, resumes from its last save and keeps what it had collected."""
+    import pickle
+    import shutil
+
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from manigraph.policies import training
+
+    class CutShort(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= 40:
+                raise RuntimeError("cut short")
+            return True
+
+    graph, rl = tiny_peg_run.path("graph.json"), tmp_path / "rl"
+    keep_best = training._KeepBest
+    monkeypatch.setattr(training, "_KeepBest", lambda *args: CutShort())
+    with pytest.raises(RuntimeError, match="cut short"):
+        training.train(tiny_peg_run.config, graph, rl, 60, algo="sac", show=False)
+    monkeypatch.setattr(training, "_KeepBest", keep_best)
+    assert training.progress_every(60) == 3
+    assert SAC.load(rl / "last.zip").num_timesteps == 39  # saved at 3, 6, ..., 39
+    assert pickle.loads((rl / "replay_buffer.pkl").read_bytes()).size() == 39
+    assert json.loads((rl / "progress.json").read_text())[-1]["timesteps"] == 39
+    # A replay buffer that is not one is named, and left as it was.
+    junk = tmp_path / "junk"
+    shutil.copytree(rl, junk)
+    (junk / "replay_buffer.pkl").write_bytes(b"not a buffer")
+    with pytest.raises(training.PolicyFileError, match=r"replay_buffer\.pkl: not a replay buf"):
+        training.train(tiny_peg_run.config, graph, junk, 60, algo="sac", show=False)
+    assert (junk / "replay_buffer.pkl").read_bytes() == b"not a buffer"
+    training.train(tiny_peg_run.config, graph, rl, 60, algo="sac", show=False)
+    assert SAC.load(rl / "last.zip").num_timesteps == 60
+    # The transitions of both parts, not only the 21 after the resume.
+    assert pickle.loads((rl / "replay_buffer.pkl").read_bytes()).size() == 60
+    steps = [row["timesteps"] for row in json.loads((rl / "progress.json").read_text())]
+    assert steps == sorted(set(steps)) and steps[0] == 3 and steps[-1] == 60
+
+
 def test_a_policy_file_that_is_not_one_is_a_typed_error(tiny_peg_run, tmp_path):
     import zipfile
 
