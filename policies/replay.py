@@ -94,6 +94,15 @@ def _mode_features(frames: np.ndarray) -> np.ndarray:
 
 #: How goal detection judges a skill's outcome (see GraphReplay).
 JUDGES = ("online", "exploration")
+#: The detector that judges a recovery's probe in a replay, whatever the judge: the window
+#: detector, as the recovery environments' reward does. Until session 33 a replay judged by
+#: exploration judged the probe so too: after the unscrew's turn, then the probe's end, its
+#: twisting torque is 5-8 sd low for a landing 1.6-2 mm too far along the slot, which the
+#: window detector's wider spread hid. The probe now runs the rest of the plan, whose twists
+#: walk such blades out of the slot; judged either way it confirmed no bad landing of
+#: ``benches/unscrew_probe_agreement.py`` (seed 0's graph: 23 of 24 agree either way), and
+#: judged by exploration it refused a good landing of the bundled graph four times over.
+PROBE_DETECTOR = "window"
 
 
 def task_judge(config) -> str:
@@ -368,7 +377,7 @@ class GraphReplay:
                         self.recovery,
                         self.recovery_steps,
                         self.plan,
-                        self._probe_detector(),
+                        PROBE_DETECTOR,
                     )
                     run.end_frame = episode.frames
                     if run.recovered:
@@ -398,16 +407,6 @@ class GraphReplay:
             )
         result.success = bool(episode.recording().success)
         return result, watch
-
-    def _probe_detector(self) -> str:
-        """The detector that judges a recovery's probe. Judged by exploration, the replay
-        judges the probe's exploration as it judges every skill's, by the exploration detector:
-        after the unscrew's turn its twisting torque is 5-8 sd low for a landing 1.6-2 mm too
-        far along the slot, within 1.4 sd up to 1.2 mm, which the window detector's spread (3
-        times wider, limits of 15 sd) hid, and the later twists walked such blades out of the
-        slot. (The recovery environments keep the window detector: rewarded by the exploration
-        detector, PPO confirmed 10-26% of 1,000 retries and none of its selection episodes.)"""
-        return "exploration" if self.judge == "exploration" else "window"
 
     def _new(self, run: SkillRun) -> bool:
         """Whether ``run``'s skill ends in a success mode no skill before it in the plan does."""

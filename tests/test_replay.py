@@ -270,12 +270,12 @@ def test_a_retry_lands_the_blade_again_along_the_slot_and_the_screw_comes_loose(
         assert result.success is recovered and result.oracle_goal is recovered
 
 
-def test_after_a_recovery_skills_are_judged_on_the_contact_with_the_world():
-    """A corrective retry lands the blade in the slot and is confirmed; the twists after it, the
-    tool held anew, turn the screw loose. Judged on all features they read novel (one finger's
-    peak electrode beyond the twist's envelope), and the oracle called the task failed; judged
-    on the tool's contact with the world, as the recovery's probe is, each is seen to succeed,
-    and the policy is not asked again."""
+def test_a_confirmed_unscrew_retry_has_run_the_rest_of_the_plan():
+    """A corrective retry lands the blade in the slot; its probe runs the rest of the plan,
+    twists and all, with the explorations after each, and the window detector (as training's
+    reward) confirms it at the first retry: the replay has nothing left to run, the oracle
+    judges the task done and the screw is loose. (Judged by the exploration detector, four
+    such retries were refused, and the screw was loose.)"""
     from manigraph.envs.oracle_env import load_task_graph
     from manigraph.envs.tasks import Perturbation, TaskConfig, make_task
     from manigraph.skills import replay_plan
@@ -295,15 +295,12 @@ def test_after_a_recovery_skills_are_judged_on_the_contact_with_the_world():
     ep = Episode(cfg, Perturbation(object_offset=(offset, 0.0)), seed=1318714985)
     try:
         result, _ = replay.GraphReplay(plan, graph, recovery=policy, judge="exploration").run(ep)
+        probe = [name for name, _ in ep.motions if name.startswith("confirm_")]
     finally:
         ep.close()
-    # Asked for the landing only, four times: the first three retries' probes read the first
-    # twist as a failed landing, the blade in the slot and the screw turning (a known false
-    # refusal of the probe through the twist; asked once when the probe stopped at the insert).
-    assert result.runs[0].recovered and asked == [plan[0].skill] * 4
-    later = result.runs[1:]
-    assert later and later[-1].skill == graph.goal_skill  # the twists, up to the goal's
-    assert all(r.goal_detected and not r.novel for r in later)
+    assert asked == [plan[0].skill] and len(result.runs) == 1 and result.runs[0].recovered
+    assert probe == [f"confirm_{p.skill}" for p in plan[1:]]
+    assert plan[-1].skill == graph.goal_skill
     assert result.success and result.oracle_goal
 
 
