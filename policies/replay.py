@@ -96,8 +96,8 @@ def _mode_features(frames: np.ndarray) -> np.ndarray:
 JUDGES = ("online", "exploration")
 #: The detector that judges a recovery's probe in a replay, whatever the judge: the window
 #: detector, as the recovery environments' reward does. Until session 33 a replay judged by
-#: exploration judged the probe so too: after the unscrew's turn, then the probe's end, its
-#: twisting torque is 5-8 sd low for a landing 1.6-2 mm too far along the slot, which the
+#: exploration judged the probe so too: after the unscrew's turn (then where the probe ended)
+#: the twisting torque is 5-8 sd low for a landing 1.6-2 mm too far along the slot, which the
 #: window detector's wider spread hid. The probe now runs the rest of the plan, whose twists
 #: walk such blades out of the slot; judged either way it confirmed no bad landing of
 #: ``benches/unscrew_probe_agreement.py`` (seed 0's graph: 23 of 24 agree either way), and
