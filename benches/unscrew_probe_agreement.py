@@ -79,8 +79,8 @@ def main() -> None:
     ap.add_argument(
         "--strict",
         action="store_true",
-        help="judge the probes by the exploration detector, as the evaluation's replay does "
-        "(default: the window detector, as training's reward does)",
+        help="judge the probes by the exploration detector, as a strict-probe phase of training "
+        "does (default: the window detector, as training's reward and the evaluation do)",
     )
     args = ap.parse_args()
     oracle = STRICT_PROBE if args.strict else None

@@ -16,10 +16,10 @@ A policy file that is not one (cut short, another algorithm's or environment's) 
 :class:`PolicyFileError` naming it.
 
 A config may name ``strict_probe_timesteps``: the chosen policy then trains on for that many
-steps rewarded with the probe judged by the graph's exploration detector (``STRICT_PROBE``), as
-the evaluation's replay judges the unscrew's, in ``strict/`` (its own ``last.zip``, ``best.json``
-and checkpoints; the policy it started from is ``strict/start.zip``); its best becomes
-``model.zip``.
+steps rewarded with the probe judged by the graph's exploration detector (``STRICT_PROBE``; the
+evaluation's replay judged the unscrew's so until session 33), in ``strict/`` (its own
+``last.zip``, ``best.json`` and checkpoints; the policy it started from is
+``strict/start.zip``); its best becomes ``model.zip``.
 """
 
 from __future__ import annotations

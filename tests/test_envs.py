@@ -361,7 +361,7 @@ def test_an_unscrew_retry_asked_lower_and_looser_only_presses_and_passes_the_str
     (``UnscrewTask.retry_extents``), pressing harder is the force's part of the action, and
     the tool stays held as it was (a looser hold let it shift). Asked for the lowest landing,
     the most force and the loosest grip by the screw's offset (ground truth, test harness
-    only), it is confirmed by the probe the evaluation judges with (the exploration detector).
+    only), it is confirmed by the strict probe (the exploration detector, ``STRICT_PROBE``).
     When a retry could land 1 mm low, the probe's turn and insert kept that press, its
     exploration pressed harder than mode discovery's did and read novel: refused."""
     from manigraph.policies.training import STRICT_PROBE

@@ -239,10 +239,10 @@ def test_a_retry_lands_the_blade_again_along_the_slot_and_the_screw_comes_loose(
     beside the head and the oracle sees the first skill fail. A retry displaced by the screw's
     offset (ground truth, test harness only) lands it on the head, is confirmed, and the rest of
     the graph turns the screw loose. The probe of a landing runs the rest of the plan
-    (``UnscrewTask.probe_length``) and is judged by the exploration detector: 2
-    mm further the twisting exploration's torque shows the blade sitting badly in the slot
-    and it is not confirmed (by the window detector it was, and the later twists walked the
-    blade out of the slot)."""
+    (``UnscrewTask.probe_length``) and is judged by the window detector
+    (``replay.PROBE_DETECTOR``): 2 mm further the twists walk the blade out of the slot and it
+    is not confirmed (when the probe ended at the turn and insert, only the exploration
+    detector refused it, on the twisting exploration's torque)."""
     from manigraph.envs.oracle_env import load_task_graph
     from manigraph.envs.tasks import TaskConfig, make_task
     from manigraph.skills import replay_plan
