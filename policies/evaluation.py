@@ -190,6 +190,13 @@ def oracle_agreement(pairs: list[tuple[bool, bool]]) -> dict:
 TEMPLATE_SMOOTHING = 0.1
 
 
+def _judged_mode(graph: ManipulationGraph, skill: int, x: np.ndarray) -> int | None:
+    """The mode the replay reads an exploration after ``skill`` as (not after a recovery)."""
+    from manigraph.policies.replay import exploration_features
+
+    return graph.judge(skill, x, exploration_features(graph, skill, x, False))[2].mode
+
+
 def mode_detection(graph: ManipulationGraph, train, train_labels, held_out):
     """Per-mode detection rates on held-out explorations (METHODS §5).
 
@@ -200,7 +207,11 @@ def mode_detection(graph: ManipulationGraph, train, train_labels, held_out):
     detector's verdict on it (the mean of its windows) is that mode. The verdict is the one
     graph traversal reaches (``detection_rate``; METHODS §5: each end-of-skill signal is
     classified against the success and failure modes of the skill just run,
-    ``ManipulationGraph.judge``, as the oracle judges), and beside it the verdict among all
+    ``ManipulationGraph.judge``, on the features the replay judges an exploration on,
+    ``replay.exploration_features``: one that matches no mode on all its features is read by
+    the world contact, as the evaluation's replay reads it; unscrewing's late twists with
+    seed 1, the screwdriver sitting anew in the hand, read novel by the electrodes alone),
+    and beside it the verdict among all
     the graph's modes (``detection_rate_all_modes``: unscrewing's twists explored, with seed
     2, nearer other skills' modes than their own success, which the traversal never weighs
     against them). (The state before the
@@ -253,7 +264,7 @@ def mode_detection(graph: ManipulationGraph, train, train_labels, held_out):
     for mode in graph.modes:
         m = mode["id"]
         idx = [i for i, e in enumerate(expected) if e == m]
-        judged = sum(int(graph.judge(int(skills[i]), feats[i])[2].mode == m) for i in idx)
+        judged = sum(int(_judged_mode(graph, int(skills[i]), feats[i]) == m) for i in idx)
         among_all = sum(int(graph.classify(feats[i]).mode == m) for i in idx)
         row = {
             "id": m,

@@ -141,7 +141,7 @@ def test_mode_detection_expects_each_step_of_an_execution_in_its_own_mode():
 
     class Verdict:
         def __init__(self, mode):
-            self.mode = mode
+            self.mode, self.novel = mode, mode is None
 
     class TwoModes:  # the detector's verdict is the window's value
         num_modes = 2
@@ -153,7 +153,7 @@ def test_mode_detection_expects_each_step_of_an_execution_in_its_own_mode():
         def classify(self, feature):
             return Verdict(int(feature[0]))
 
-        def judge(self, skill, feature):
+        def judge(self, skill, feature, features=None, detector="exploration"):
             return True, False, self.classify(feature)
 
     train, held = explorations(3), explorations(2)
@@ -171,7 +171,7 @@ def test_mode_detection_expects_each_step_of_an_execution_in_its_own_mode():
         def classify(self, feature):
             return Verdict(2 if feature[0] == 0.0 else 1)
 
-        def judge(self, skill, feature):
+        def judge(self, skill, feature, features=None, detector="exploration"):
             assert skill == 0
             return True, False, Verdict(int(feature[0]))
 
@@ -181,6 +181,18 @@ def test_mode_detection_expects_each_step_of_an_execution_in_its_own_mode():
         (1.0, 1.0),
     ]
     assert rows[2]["detection_rate"] is None  # no held-out exploration expected there
+
+    class NovelByTheElectrodes(TwoModes):
+        """The table's exploration matches no mode on all its features; on the world contact
+        (``replay.exploration_features``) it is mode 1, as the replay reads it."""
+
+        def judge(self, skill, feature, features=None, detector="exploration"):
+            if feature[0] == 1.0 and features is None:
+                return False, False, Verdict(None)
+            return True, False, self.classify(feature)
+
+    rows = mode_detection(NovelByTheElectrodes(), train, [0, 1, 0, 1, 0, 1], held)
+    assert [r["detection_rate"] for r in rows] == [1.0, 1.0]
 
 
 def test_exploration_state_names_the_contact_at_rest_and_what_the_movements_reached():
