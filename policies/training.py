@@ -341,6 +341,18 @@ class _Progress:
         return Progress()
 
 
+def training_seconds(out: str | Path) -> float:
+    """Seconds a run folder's training took, both phases, summed over every process that
+    trained it: the last row of each progress log (a resumed run counts on from its save)."""
+    total = 0.0
+    for log in (Path(out) / "progress.json", Path(out) / STRICT_DIR / "progress.json"):
+        try:
+            total += float(json.loads(log.read_text())[-1]["seconds"])
+        except (OSError, ValueError, LookupError, TypeError):
+            pass  # no such phase, or not this module's log
+    return total
+
+
 def _save_training_state(model, last: Path) -> None:
     """``model`` to ``last`` (``last.zip``), where training resumes; an off-policy model's replay
     buffer first, beside it: a save cut short between the two leaves the previous model with a

@@ -289,6 +289,8 @@ def test_training_cut_short_resumes_from_its_last_save(tiny_peg_run, tmp_path, m
     assert SAC.load(rl / "last.zip").num_timesteps == 39  # saved at 3, 6, ..., 39
     assert pickle.loads((rl / "replay_buffer.pkl").read_bytes()).size() == 39
     assert json.loads((rl / "progress.json").read_text())[-1]["timesteps"] == 39
+    cut = training.training_seconds(rl)
+    assert cut > 0
     # A replay buffer that is not one is named, and left as it was.
     junk = tmp_path / "junk"
     shutil.copytree(rl, junk)
@@ -302,6 +304,9 @@ def test_training_cut_short_resumes_from_its_last_save(tiny_peg_run, tmp_path, m
     assert pickle.loads((rl / "replay_buffer.pkl").read_bytes()).size() == 60
     steps = [row["timesteps"] for row in json.loads((rl / "progress.json").read_text())]
     assert steps == sorted(set(steps)) and steps[0] == 3 and steps[-1] == 60
+    # Its time counts both parts: the resumed log counts on from the save at 39.
+    assert training.training_seconds(rl) > cut
+    assert training.training_seconds(tmp_path / "no such run") == 0.0
 
 
 def test_a_policy_file_that_is_not_one_is_a_typed_error(tiny_peg_run, tmp_path):

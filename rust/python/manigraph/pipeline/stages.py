@@ -377,7 +377,7 @@ class Run:
         return out
 
     def train(self) -> Path:
-        from manigraph.policies.training import load_algo_config, train
+        from manigraph.policies.training import load_algo_config, train, training_seconds
 
         model = self.path("rl") / "model.zip"
         done = self.path("rl") / "done.json"
@@ -404,7 +404,8 @@ class Run:
                 seed=self.options.seed,
                 show=self.show,
             )
-            seconds = time.perf_counter() - t0
+            # A resumed run's own time is only the rest; the logs count every part.
+            seconds = max(time.perf_counter() - t0, training_seconds(self.path("rl")))
             write_json(
                 done, {"timesteps": steps, "strict_probe_timesteps": strict, "seconds": seconds}
             )
