@@ -242,6 +242,8 @@ class GraspTask(Task):
     #: Pressed 1.5 mm, seed 1's reach no longer split between two modes, but the thumb on an
     #: off-centre cylinder's edge showed the reach failed: a failure no retry of it recovered.
     THUMB_PRESS = 0.0006
+    #: Roll and pitch (rad) within which the cylinder stands upright (success, ``tilted``).
+    UPRIGHT = 0.2
 
     def scene(self, perturbation: Perturbation = NOMINAL) -> Scene:
         return scenes.grasp_scene(
@@ -301,13 +303,22 @@ class GraspTask(Task):
             # what tells a slippery pinch from a firm one in the evaluation (they touch alike,
             # and their explorations fell into one mode); not an event of the task.
             "weak_grasp": all(pads) and self.friction * pressed < self.weight,
+            # Not upright, as the task's success tests it: an off-centre pinch lifts the
+            # cylinder by its edge, hanging ~1 rad over, and places it so, pressing 14 N into
+            # the table with the hand 6 mm higher. Its flags were otherwise those of a clean
+            # placement, and mode discovery's failure mode for it counted as the placement's
+            # missed success; not an event of the task.
+            "tilted": not self._upright(sim),
         }
+
+    def _upright(self, sim) -> bool:
+        roll, pitch = sim.body_pose("object")[3:5]
+        return bool(abs(roll) < self.UPRIGHT and abs(pitch) < self.UPRIGHT)
 
     def success(self, sim, history):
         pos = sim.data.xpos[self.cylinder]
-        upright = abs(sim.body_pose("object")[3]) < 0.2 and abs(sim.body_pose("object")[4]) < 0.2
         back = np.linalg.norm(pos[:2] - self.start_xy) < 0.02 and pos[2] < 0.06
-        return bool(history.get("lifted", False) and upright and back)
+        return bool(history.get("lifted", False) and self._upright(sim) and back)
 
     def track(self, sim, history):
         if sim.data.xpos[self.cylinder][2] > scenes.CYLINDER_HALF_HEIGHT + 0.8 * self.LIFT * 0.9:

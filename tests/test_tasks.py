@@ -126,6 +126,32 @@ def test_a_slippery_pinch_is_a_weak_grasp_in_ground_truth():
         assert state["grasp"] and state["weak_grasp"] is weak, (scale, state)
 
 
+def test_a_cylinder_lifted_by_its_edge_is_tilted_in_ground_truth():
+    """The off-centre pinch (the grasp's failure case) holds the cylinder by its edge, and
+    lifting tips it over: ground truth says ``tilted`` (evaluation only, not an event), which
+    the demonstrated pinch and lift never are."""
+    cfg = TaskConfig("grasp")
+    nominal = Episode(cfg, seed=0)
+    try:
+        # Motions for the cylinder where it stands nominally, as the learned graph replays them.
+        motions = nominal.task.demonstration(nominal.sim, nominal.scene, np.random.default_rng(0))
+        for m in motions[:4]:  # reach, close one finger, pinch, lift
+            nominal.run(m)
+        assert nominal.contact_state()["lift_off"]
+        assert not any(s["tilted"] for s in nominal.contact_states())
+    finally:
+        nominal.close()
+    off = Episode(cfg, Perturbation(object_offset=(0.021, 0.0)), seed=0)
+    try:
+        for m in motions[:4]:
+            off.run(m)
+        assert not off.contact_states()[0]["tilted"]  # it stood upright before the pinch
+        assert off.contact_state()["tilted"]
+        assert not off.recording_success()
+    finally:
+        off.close()
+
+
 def test_peg_enters_the_hole_and_never_the_surface(nominal):
     rec = nominal["peg-straight"]
     ev = dict(rec.events)
