@@ -64,6 +64,47 @@ def test_stages_resume_and_refuse_other_settings(tiny_peg_run):
     assert STAGES[-1] == "report"
 
 
+def test_baselines_cut_short_resume_with_the_policies_left(tiny_peg_run, tmp_path, monkeypatch):
+    """Each baseline's evaluation is kept as it finishes: a run cut short after the first
+    evaluates only the others, and an unreadable partial file is named."""
+    import shutil
+
+    out = tmp_path / "run"
+    shutil.copytree(tiny_peg_run.out, out)
+    (out / "baselines.json").unlink(missing_ok=True)
+    run = Run(out, "peg", tiny_peg_run.options, show=False)
+    evaluate, seen = Run._evaluate, []
+
+    def cut_after_one(self, name, rl_policy=None):
+        if seen:
+            raise RuntimeError("cut short")
+        seen.append(name)
+        return evaluate(self, name, rl_policy)
+
+    monkeypatch.setattr(Run, "_evaluate", cut_after_one)
+    with pytest.raises(RuntimeError, match="cut short"):
+        run.baselines()
+    assert not (out / "baselines.json").exists()
+    kept = json.loads((out / "baselines.partial.json").read_text())
+    assert list(kept) == ["open_loop"] and seen == ["open_loop"]
+
+    def spy(self, name, rl_policy=None):
+        seen.append(name)
+        return evaluate(self, name, rl_policy)
+
+    monkeypatch.setattr(Run, "_evaluate", spy)
+    done = run.baselines()
+    assert seen == ["open_loop", "retry", "random"]  # open loop was not evaluated again
+    assert done["open_loop"] == kept["open_loop"] and list(done) == ["open_loop", "retry", "random"]
+    assert json.loads((out / "baselines.json").read_text()) == done
+    assert not (out / "baselines.partial.json").exists()
+    (out / "baselines.json").unlink()
+    (out / "baselines.partial.json").write_text("{not json")
+    with pytest.raises(RunFolderError, match=r"baselines\.partial\.json: unreadable"):
+        run.baselines()
+    assert (out / "baselines.partial.json").read_text() == "{not json"
+
+
 def test_training_configs_are_validated(tmp_path):
     cfg = load_algo_config("ppo", "manigraph/PegInHoleRecovery-v0")
     assert cfg["n_steps"] > 0

@@ -369,12 +369,27 @@ class Run:
         p = self.path("baselines.json")
         if p.exists():
             return json.loads(p.read_text())
+        # Each policy's evaluation kept as it finishes (an unscrewing baseline takes up to 20
+        # minutes): a run cut short resumes with the policies still to evaluate.
+        part = self.path("baselines.partial.json")
         out = {}
+        if part.exists():
+            try:
+                out = json.loads(part.read_text())
+                if not isinstance(out, dict):
+                    raise ValueError("not a mapping of policies")
+            except (OSError, ValueError) as e:
+                raise RunFolderError(
+                    f"{part}: unreadable ({e}); remove it to evaluate the baselines again"
+                ) from None
         for name in ("open_loop", "retry", "random"):
-            ev = self._evaluate(name)
-            out[name] = {**ev.to_mapping(), "oracle_verdicts": ev.oracle_verdicts}
+            if name not in out:
+                ev = self._evaluate(name)
+                out[name] = {**ev.to_mapping(), "oracle_verdicts": ev.oracle_verdicts}
+                write_json(part, out)
         write_json(p, out)
-        return out
+        part.unlink(missing_ok=True)
+        return json.loads(p.read_text())  # as a resumed run reads it (lists, not tuples)
 
     def train(self) -> Path:
         from manigraph.policies.training import load_algo_config, train, training_seconds
