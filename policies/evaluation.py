@@ -192,9 +192,9 @@ TEMPLATE_SMOOTHING = 0.1
 
 def _judged_mode(graph: ManipulationGraph, skill: int, x: np.ndarray) -> int | None:
     """The mode the replay reads an exploration after ``skill`` as (not after a recovery)."""
-    from manigraph.policies.replay import exploration_features
+    from manigraph.policies.replay import judge_exploration
 
-    return graph.judge(skill, x, exploration_features(graph, skill, x, False))[2].mode
+    return judge_exploration(graph, skill, x, False)[1][2].mode
 
 
 def mode_detection(graph: ManipulationGraph, train, train_labels, held_out):

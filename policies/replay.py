@@ -133,9 +133,23 @@ def exploration_features(
     alone (finger means 4-5 sd from the twist's success, the world contact within 0.5 sd), and
     the oracle missed their success. A known mode on all features, a failure say, stands.
     """
-    if after_recovery or graph.judge(skill, x, None, "exploration")[2].novel:
-        return world
-    return None
+    return judge_exploration(graph, skill, x, after_recovery, world)[0]
+
+
+def judge_exploration(
+    graph: ManipulationGraph,
+    skill: int,
+    x: np.ndarray,
+    after_recovery: bool,
+    world: Sequence[int] = WORLD_CONTACT_FEATURES,
+):
+    """The features ``exploration_features`` picks and the graph's verdict on them
+    (``ManipulationGraph.judge``'s triple): one judge call where all the features decide."""
+    if not after_recovery:
+        judged = graph.judge(skill, x, None, "exploration")
+        if not judged[2].novel:
+            return None, judged
+    return world, graph.judge(skill, x, world, "exploration")
 
 
 #: A recovery policy: observation -> action.
@@ -426,14 +440,20 @@ class GraphReplay:
         (``exploration_features``)."""
         first, last = explore(episode, rotations=explores_rotations(episode.config))
         x = _mode_features(episode.oracle_frames(first, last))
-        features = exploration_features(self.graph, ps.skill, x, after_recovery)
-        return self._judge(watch, ps, x, features, "exploration")
+        return self._act_on(
+            watch, ps, judge_exploration(self.graph, ps.skill, x, after_recovery)[1]
+        )
 
     def _judge(self, watch, ps, x, features, detector) -> tuple[bool, bool]:
         """Judges a skill's end by the mode features ``x`` (on ``features`` only, unless
-        None) and the graph's ``detector``, among the skill's own modes: whether it shows the
-        skill's success and whether it matches no mode; the task's verdict follows."""
-        success, failure, verdict = self.graph.judge(ps.skill, x, features, detector)
+        None) and the graph's ``detector``, among the skill's own modes (``_act_on``)."""
+        return self._act_on(watch, ps, self.graph.judge(ps.skill, x, features, detector))
+
+    def _act_on(self, watch, ps, judged) -> tuple[bool, bool]:
+        """Takes the graph's verdict on a skill's end (``ManipulationGraph.judge``'s triple):
+        whether it shows the skill's success and whether it matches no mode; the task's
+        verdict follows."""
+        success, failure, verdict = judged
         if success:
             watch.goal_held = ps.skill == watch.goal_skill
         elif failure or ps.skill == watch.goal_skill:
