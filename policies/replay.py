@@ -408,14 +408,20 @@ class GraphReplay:
         if watch is not None:
             # The task's verdict: the goal skill's success held at the end, and every skill on
             # the way seen to succeed (or recovered). Grasp ends as it began, the cylinder on
-            # the table and the hand empty: only the lift's verdict tells a slip. A recovery
-            # confirmed in a success mode no skill before it ends in shows a state only the
-            # skills before it lead to: their verdicts are superseded (four pinch retries that
-            # missed, then a lift retry that brought the cylinder up, confirmed, was a task
-            # judged failed that succeeded). The release's empty hand on the table is the
-            # reach's too: it supersedes nothing.
-            recovered = [k for k, r in enumerate(result.runs) if r.recovered and self._new(r)]
-            since = recovered[-1] if recovered else 0
+            # the table and the hand empty: only the lift's verdict tells a slip. A skill seen
+            # to succeed (or recovered) where its success modes are none a skill before it
+            # ends in shows a state only the skills before it lead to: their verdicts are
+            # superseded. Four pinch retries that missed, then a lift retry that brought the
+            # cylinder up, confirmed, was a task judged failed that succeeded; so was a pinch
+            # by the cylinder's edge, which mode discovery had seen miss, whose lift was seen
+            # to hold the cylinder up (grasp seed 0: 3 of 4 false negatives). The release's
+            # empty hand on the table is the reach's too: it supersedes nothing.
+            proofs = [
+                k
+                for k, r in enumerate(result.runs)
+                if (r.recovered or r.goal_detected) and self._new(r)
+            ]
+            since = proofs[-1] if proofs else 0
             result.oracle_goal = watch.goal_held and all(
                 r.goal_detected or r.recovered for r in result.runs[since:]
             )
@@ -423,10 +429,13 @@ class GraphReplay:
         return result, watch
 
     def _new(self, run: SkillRun) -> bool:
-        """Whether ``run``'s skill ends in a success mode no skill before it in the plan does."""
-        before = [p.skill for p in self.plan[: [p.skill for p in self.plan].index(run.skill)]]
-        mode = self.graph.success_mode(run.skill)
-        return mode is not None and all(self.graph.success_mode(b) != mode for b in before)
+        """Whether none of ``run``'s skill's success modes is one a skill before it in the plan
+        ends in (one listed by the reach and the place too, the empty hand on the table, is
+        no proof of the skills between)."""
+        before = {p.skill for p in self.plan[: [p.skill for p in self.plan].index(run.skill)]}
+        success = [m for m in self.graph.modes if m["kind"] == "success"]
+        own = [m for m in success if run.skill in m["skills"]]
+        return bool(own) and not any(before & set(m["skills"]) for m in own)
 
     def _explore_and_judge(self, episode, watch, ps, after_recovery) -> tuple[bool, bool]:
         """Explores after the skill and judges the exploration against its modes; returns
@@ -505,12 +514,14 @@ class GraphReplay:
         novel = watch.mode < 0  # the window, full after the hold, matched no mode
         if stream is not None:
             return fired, novel
-        if after_recovery:
+        if after_recovery or novel:
             # The last window judged on the held object's contact with the world, as the
-            # probe and the exploration judge are: a grasp retried from a displaced start holds
-            # the cylinder elsewhere in the hand, and the placed cylinder's window read novel
-            # by the electrodes alone (13.8 and 17.7 sd on two fingers; on the world contact
-            # within its envelope) after 3 of 10 recoveries that ground truth had succeed.
+            # probe and the exploration judge are (``exploration_features``): a grasp retried
+            # from a displaced start holds the cylinder elsewhere in the hand, and the placed
+            # cylinder's window read novel by the electrodes alone (13.8 and 17.7 sd on two
+            # fingers; on the world contact within its envelope) after 3 of 10 recoveries
+            # that ground truth had succeed. So too a window that matches no mode on all its
+            # features: after a pinch by the cylinder's edge the place read novel.
             from manigraph.pipeline.learn import MODE_WINDOW
 
             x = _mode_features(episode.oracle_frames(episode.frames - MODE_WINDOW))

@@ -304,11 +304,12 @@ def test_a_confirmed_unscrew_retry_has_run_the_rest_of_the_plan():
     assert result.success and result.oracle_goal
 
 
-def test_a_recovery_supersedes_earlier_verdicts_only_in_a_state_of_progress():
-    """A confirmed recovery into a success mode that no earlier skill ends in (the lift's:
-    the cylinder up in the hand) shows that the skills before it did their part; one into a
-    mode an earlier skill ends in too (the release's empty hand on the table, the reach's as
-    well) shows nothing of them."""
+def test_a_skill_supersedes_earlier_verdicts_only_in_a_state_of_progress():
+    """A skill seen to succeed, or a confirmed recovery, in success modes that no earlier
+    skill ends in (the lift's: the cylinder up in the hand) shows that the skills before it
+    did their part; a skill with a success mode an earlier one ends in too (the empty hand on
+    the table: the reach's, and the place's, release's and retreat's as well) shows nothing
+    of them."""
     from manigraph.envs.oracle_env import load_task_graph
     from manigraph.envs.tasks import TaskConfig
     from manigraph.skills import replay_plan
@@ -320,8 +321,45 @@ def test_a_recovery_supersedes_earlier_verdicts_only_in_a_state_of_progress():
     reach, pinch, lift, place, release, retreat = (p.skill for p in plan)
     assert graph.success_mode(release) == graph.success_mode(reach)
 
-    def run(skill):
-        return replay.SkillRun(skill, 0, 1, goal_detected=False, attempts=1, recovered=True)
+    def run(skill, recovered):
+        return replay.SkillRun(skill, 0, 1, not recovered, attempts=1, recovered=recovered)
 
-    assert replayer._new(run(pinch)) and replayer._new(run(lift))
-    assert not replayer._new(run(release))
+    for recovered in (True, False):
+        assert replayer._new(run(pinch, recovered)) and replayer._new(run(lift, recovered))
+        for skill in (place, release, retreat):
+            assert not replayer._new(run(skill, recovered)), skill
+
+
+def test_a_pinch_by_the_edge_that_lifts_the_cylinder_is_judged_by_the_lift(monkeypatch):
+    """Off centre by 19 mm, the pinch holds the cylinder by its edge, which mode discovery saw
+    miss: its verdict is a failure. The lift is seen to hold the cylinder up, which only a
+    pinch that worked leads to, and the place, whose window matches no mode on all its
+    features (the cylinder sits elsewhere in the hand), is judged on the contact with the
+    world, as after a recovery: the task's verdict is the success ground truth has (grasp seed
+    0's evaluation, open loop, perturbed execution 4; a false negative before)."""
+    from manigraph._core import WORLD_CONTACT_FEATURES
+    from manigraph.envs.oracle_env import load_task_graph
+    from manigraph.envs.tasks import Perturbation, TaskConfig
+    from manigraph.skills import replay_plan
+
+    cfg = TaskConfig("grasp")
+    graph = load_task_graph(cfg, None)
+    plan = replay_plan(graph.skill_graph)
+    judged = []
+    judge = replay.GraphReplay._judge
+
+    def spy(self, watch, ps, x, features, detector):
+        judged.append((ps.skill, None if features is None else list(features), detector))
+        return judge(self, watch, ps, x, features, detector)
+
+    monkeypatch.setattr(replay.GraphReplay, "_judge", spy)
+    ep = Episode(cfg, Perturbation(object_offset=(0.019285, 0.0)), seed=1393748600)
+    try:
+        result, _ = replay.GraphReplay(plan, graph, goal_detection=False).run(ep)
+    finally:
+        ep.close()
+    place = plan[3].skill
+    detected = [r.goal_detected for r in result.runs]
+    assert detected == [True, False, True, True, True, True], detected
+    assert (place, list(WORLD_CONTACT_FEATURES), "window") in judged
+    assert result.success and result.oracle_goal
