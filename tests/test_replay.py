@@ -196,6 +196,19 @@ def test_a_policy_recovers_only_the_failures_of_skills_it_trained_at():
     assert asked and all(np.argmax(obs[-n_skills:]) == lift for obs in asked)
 
 
+def _record_judgements(monkeypatch) -> list:
+    """Records each ``GraphReplay._judge`` call as (skill, features or None, detector)."""
+    judged = []
+    judge = replay.GraphReplay._judge
+
+    def spy(self, watch, ps, x, features, detector):
+        judged.append((ps.skill, None if features is None else list(features), detector))
+        return judge(self, watch, ps, x, features, detector)
+
+    monkeypatch.setattr(replay.GraphReplay, "_judge", spy)
+    return judged
+
+
 def test_after_a_grasp_recovery_each_skill_is_judged_on_the_contact_with_the_world(
     monkeypatch,
 ):
@@ -214,14 +227,7 @@ def test_after_a_grasp_recovery_each_skill_is_judged_on_the_contact_with_the_wor
     perturbation = failures.failure_case(cfg, "off_centre").draw(np.random.default_rng(0))
     action = np.zeros(6, np.float32)
     action[0] = perturbation.object_offset[0] / make_task(cfg).retry_extents.displacement[0]
-    judged = []
-    judge = replay.GraphReplay._judge
-
-    def spy(self, watch, ps, x, features, detector):
-        judged.append((ps.skill, None if features is None else list(features), detector))
-        return judge(self, watch, ps, x, features, detector)
-
-    monkeypatch.setattr(replay.GraphReplay, "_judge", spy)
+    judged = _record_judgements(monkeypatch)
     ep = Episode(cfg, perturbation, seed=6)
     try:
         result, _ = replay.GraphReplay(plan, graph, recovery=lambda obs: action).run(ep)
@@ -345,14 +351,7 @@ def test_a_pinch_by_the_edge_that_lifts_the_cylinder_is_judged_by_the_lift(monke
     cfg = TaskConfig("grasp")
     graph = load_task_graph(cfg, None)
     plan = replay_plan(graph.skill_graph)
-    judged = []
-    judge = replay.GraphReplay._judge
-
-    def spy(self, watch, ps, x, features, detector):
-        judged.append((ps.skill, None if features is None else list(features), detector))
-        return judge(self, watch, ps, x, features, detector)
-
-    monkeypatch.setattr(replay.GraphReplay, "_judge", spy)
+    judged = _record_judgements(monkeypatch)
     ep = Episode(cfg, Perturbation(object_offset=(0.019285, 0.0)), seed=1393748600)
     try:
         result, _ = replay.GraphReplay(plan, graph, goal_detection=False).run(ep)
