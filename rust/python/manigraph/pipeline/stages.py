@@ -106,6 +106,18 @@ def _say(msg: str) -> None:
     print(f"[manigraph] {msg}", file=sys.stderr, flush=True)
 
 
+def _read_folder_json(path: Path, remedy: str, kind: type | None = None):
+    """A run folder's JSON file, or a RunFolderError naming it and what to do (``kind``: the
+    type its top level must have)."""
+    try:
+        data = json.loads(path.read_text())
+        if kind is not None and not isinstance(data, kind):
+            raise ValueError(f"not a {kind.__name__}")
+    except (OSError, ValueError) as e:
+        raise RunFolderError(f"{path}: unreadable ({e}); {remedy}") from None
+    return data
+
+
 class Run:
     """A run folder for one task."""
 
@@ -138,12 +150,7 @@ class Run:
         }
         p = self.path("run.json")
         if p.exists():
-            try:
-                old = json.loads(p.read_text())
-            except (OSError, json.JSONDecodeError) as e:
-                raise RunFolderError(
-                    f"{p}: unreadable ({e}); remove the folder or pick another --out"
-                ) from None
+            old = _read_folder_json(p, "remove the folder or pick another --out")
             # Folders written before the learner was an option trained PPO.
             if isinstance(old.get("options"), dict):
                 old["options"].setdefault("algo", "ppo")
@@ -374,22 +381,17 @@ class Run:
         part = self.path("baselines.partial.json")
         out = {}
         if part.exists():
-            try:
-                out = json.loads(part.read_text())
-                if not isinstance(out, dict):
-                    raise ValueError("not a mapping of policies")
-            except (OSError, ValueError) as e:
-                raise RunFolderError(
-                    f"{part}: unreadable ({e}); remove it to evaluate the baselines again"
-                ) from None
+            out = _read_folder_json(part, "remove it to evaluate the baselines again", dict)
         for name in ("open_loop", "retry", "random"):
             if name not in out:
                 ev = self._evaluate(name)
-                out[name] = {**ev.to_mapping(), "oracle_verdicts": ev.oracle_verdicts}
+                # Lists, as a resumed run reads them back.
+                verdicts = [list(v) for v in ev.oracle_verdicts]
+                out[name] = {**ev.to_mapping(), "oracle_verdicts": verdicts}
                 write_json(part, out)
         write_json(p, out)
         part.unlink(missing_ok=True)
-        return json.loads(p.read_text())  # as a resumed run reads it (lists, not tuples)
+        return out
 
     def train(self) -> Path:
         from manigraph.policies.training import load_algo_config, train, training_seconds
