@@ -1,6 +1,7 @@
 """``manigraph run``: the whole pipeline on a tiny budget, its report, resuming and bad input."""
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -103,6 +104,36 @@ def test_baselines_cut_short_resume_with_the_policies_left(tiny_peg_run, tmp_pat
     with pytest.raises(RunFolderError, match=r"baselines\.partial\.json: unreadable"):
         run.baselines()
     assert (out / "baselines.partial.json").read_text() == "{not json"
+
+
+def test_a_finished_stages_unreadable_file_is_named_and_kept(tiny_peg_run, tmp_path):
+    """A finished stage's file that does not parse (or has the wrong shape) is a RunFolderError
+    naming the file and how to redo the stage; the file is left as it was."""
+    import shutil
+
+    out = tmp_path / "run"
+    shutil.copytree(tiny_peg_run.out, out)
+    run = Run(out, "peg", tiny_peg_run.options, show=False)
+    cases = [
+        ("segmentation.json", "{truncated", run.segmentation, "segmentation stage"),
+        ("goal_detection.json", "[1, 2]", run.goals, "goals stage"),
+        ("baselines.json", "", run.baselines, "baselines stage"),
+        ("evaluation.json", "null", run.evaluate, "evaluate stage"),
+        ("mode_labels.json", '{"a": 1}', run.report, "graph stage"),
+    ]
+    for name, text, stage, redo in cases:
+        if name == "mode_labels.json":  # the report reads it after the policies' results
+            (out / "baselines.json").write_text("{}")
+            (out / "evaluation.json").write_text('{"rl": {}, "oracle": {}}')
+        kept = (out / name).read_bytes() if (out / name).exists() else None
+        (out / name).write_text(text)
+        with pytest.raises(RunFolderError, match=rf"{re.escape(name)}: unreadable.*{redo}"):
+            stage()
+        assert (out / name).read_text() == text
+        if kept is None:
+            (out / name).unlink()
+        else:
+            (out / name).write_bytes(kept)
 
 
 def test_training_configs_are_validated(tmp_path):

@@ -118,6 +118,10 @@ def _read_folder_json(path: Path, remedy: str, kind: type | None = None):
     return data
 
 
+# What to do about a finished stage's unreadable file: write it again.
+_REDO = "remove {} to run the {} stage again"
+
+
 class Run:
     """A run folder for one task."""
 
@@ -194,7 +198,7 @@ class Run:
 
         p = self.path("segmentation.json")
         if p.exists():
-            return json.loads(p.read_text())
+            return _read_folder_json(p, _REDO.format(p.name, "segmentation"), dict)
         recs = self.demonstrations()
         _say("segmenting with joint BOCPD (and each modality alone, for the comparison)")
         cfg = SegmentationConfig()
@@ -281,7 +285,7 @@ class Run:
 
         p = self.path("goal_detection.json")
         if p.exists():
-            return json.loads(p.read_text())
+            return _read_folder_json(p, _REDO.format(p.name, "goals"), dict)
         recs = self.demonstrations()
         cps = [np.asarray(c, dtype=int) for c in self.segmentation()["changepoints"]]
         try:
@@ -375,7 +379,7 @@ class Run:
     def baselines(self) -> dict:
         p = self.path("baselines.json")
         if p.exists():
-            return json.loads(p.read_text())
+            return _read_folder_json(p, _REDO.format(p.name, "baselines"), dict)
         # Each policy's evaluation kept as it finishes (an unscrewing baseline takes up to 20
         # minutes): a run cut short resumes with the policies still to evaluate.
         part = self.path("baselines.partial.json")
@@ -434,11 +438,12 @@ class Run:
 
         p = self.path("evaluation.json")
         if p.exists():
-            return json.loads(p.read_text())
+            return _read_folder_json(p, _REDO.format(p.name, "evaluate"), dict)
         policy = load_policy(self.train(), self.options.algo)
         ev = self._evaluate("rl", policy)
         base = self.baselines()
-        rl = {**ev.to_mapping(), "oracle_verdicts": ev.oracle_verdicts}
+        # Lists, as a resumed run reads them back.
+        rl = {**ev.to_mapping(), "oracle_verdicts": [list(v) for v in ev.oracle_verdicts]}
         # Every policy's executions, the random recovery's too: its odd states test the oracle.
         pairs = [tuple(v) for b in base.values() for v in b["oracle_verdicts"]]
         pairs += ev.oracle_verdicts
@@ -462,7 +467,8 @@ class Run:
         # Mode detection is computed afresh for each report (no simulation, under a second):
         # a report shows what this version's detectors make of the folder's graph.
         train, held = self.explorations()
-        labels = json.loads(self.path("mode_labels.json").read_text())
+        p = self.path("mode_labels.json")
+        labels = _read_folder_json(p, _REDO.format(p.name + " and graph.json", "graph"), list)
         modes = mode_detection(g, train, labels, held)
         joint = seg["by_modality_set"][0]
         report = {
