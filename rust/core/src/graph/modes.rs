@@ -266,8 +266,14 @@ fn most_nominal(
 /// share one success mode: unscrewing with seed 2 had one of 6 nominal executions end its last
 /// two twists with the blade walked 1.3-2.8 mm out of the slot, the screw turning on; their
 /// two explorations formed a cluster, a failure mode of both twists, and the oracle judged 7
-/// of 10 held-out nominal executions, which did the same, failed. Returns the number of modes
-/// and the labels.
+/// of 10 held-out nominal executions, which did the same, failed.
+///
+/// A cluster of no skill's success whose members are mostly (more than half) nominal
+/// explorations merges likewise, where their skills share one home: a grasp at the papers'
+/// sizes had 6 of its 20 nominal pinches, a finger pressing more lightly, in a cluster with 3
+/// perturbed pinches, a failure mode of the pinch, into which 6 of 20 held-out nominal pinches
+/// fell. The majority is the demonstrated world's: a state its executions mostly reach is a
+/// success the skill has. Returns the number of modes and the labels.
 fn merge_nominal_splits(
     k: usize,
     mut labels: Vec<usize>,
@@ -277,22 +283,43 @@ fn merge_nominal_splits(
     let success: Vec<Option<usize>> = (0..n_skills)
         .map(|s| most_nominal(k, &labels, explorations, s))
         .collect();
-    // Per mode holding nominal explorations only, their skills (sorted, once each).
-    let nominal_only: Vec<Option<Vec<usize>>> = (0..k)
+    // Per mode whose nominal explorations are all its members (`all`) or most of them, their
+    // skills (sorted, once each).
+    let nominal_skills = |m: usize, all: bool| -> Option<Vec<usize>> {
+        let members: Vec<&Exploration> = explorations
+            .iter()
+            .zip(&labels)
+            .filter(|(_, l)| **l == m)
+            .map(|(e, _)| e)
+            .collect();
+        let nominal = members.iter().filter(|e| e.nominal).count();
+        let enough = if all {
+            nominal == members.len()
+        } else {
+            2 * nominal > members.len()
+        };
+        if members.is_empty() || !enough {
+            return None;
+        }
+        let mut skills: Vec<usize> = members
+            .iter()
+            .filter(|e| e.nominal)
+            .map(|e| e.skill)
+            .collect();
+        skills.sort_unstable();
+        skills.dedup();
+        Some(skills)
+    };
+    let nominal_only: Vec<Option<Vec<usize>>> = (0..k).map(|m| nominal_skills(m, true)).collect();
+    // What merges: a success mode only when nominal-only (every success mode is mostly its
+    // skill's nominal explorations), any other cluster when mostly nominal.
+    let mergeable: Vec<Option<Vec<usize>>> = (0..k)
         .map(|m| {
-            let members: Vec<&Exploration> = explorations
-                .iter()
-                .zip(&labels)
-                .filter(|(_, l)| **l == m)
-                .map(|(e, _)| e)
-                .collect();
-            if members.is_empty() || !members.iter().all(|e| e.nominal) {
-                return None;
+            if success.contains(&Some(m)) {
+                nominal_only[m].clone()
+            } else {
+                nominal_skills(m, false)
             }
-            let mut skills: Vec<usize> = members.iter().map(|e| e.skill).collect();
-            skills.sort_unstable();
-            skills.dedup();
-            Some(skills)
         })
         .collect();
     let alone = |m: usize, s: usize| nominal_only[m].as_deref() == Some(&[s][..]);
@@ -315,7 +342,7 @@ fn merge_nominal_splits(
     // explorations too), so every target is kept.
     let target: Vec<usize> = (0..k)
         .map(|m| {
-            let skills = nominal_only[m].as_deref().unwrap_or(&[]);
+            let skills = mergeable[m].as_deref().unwrap_or(&[]);
             let mut homes = skills.iter().map(|&s| home[s]);
             match homes.next() {
                 Some(Some(h)) if homes.all(|o| o == Some(h)) => h,
@@ -1001,6 +1028,30 @@ mod tests {
         // Skill 1 succeeding in mode 3: mode 1 has no one home and stays.
         let labels = vec![0, 0, 0, 0, 3, 3, 3, 3, 1, 1, 2, 2];
         assert_eq!(merge_nominal_splits(4, labels.clone(), &ex, 2), (4, labels));
+    }
+
+    /// A cluster of no skill's success whose members are mostly one skill's nominal
+    /// explorations joins that skill's success mode, its perturbed members with it; one where
+    /// they are half or fewer stays a failure mode.
+    #[test]
+    fn a_cluster_mostly_of_nominal_explorations_joins_the_success_mode() {
+        let e = |skill, nominal| Exploration { skill, nominal };
+        // Mode 0: skill 0's success (4 nominal); mode 1: 3 of its nominal explorations and 2
+        // perturbed; mode 2: its other perturbed ones.
+        #[rustfmt::skip]
+        let ex = [
+            e(0, true), e(0, true), e(0, true), e(0, true),
+            e(0, true), e(0, true), e(0, true), e(0, false), e(0, false),
+            e(0, false), e(0, false),
+        ];
+        let labels = vec![0, 0, 0, 0, 1, 1, 1, 1, 1, 2, 2];
+        let (k, merged) = merge_nominal_splits(3, labels, &ex, 1);
+        assert_eq!(k, 2);
+        assert_eq!(merged, vec![0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 1]);
+        assert_eq!(most_nominal(2, &merged, &ex, 0), Some(0));
+        // Half nominal (2 of 4): mode 1 stays.
+        let labels = vec![0, 0, 0, 0, 0, 1, 1, 1, 1, 2, 2];
+        assert_eq!(merge_nominal_splits(3, labels.clone(), &ex, 1), (3, labels));
     }
 
     #[test]
