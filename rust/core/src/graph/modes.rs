@@ -283,34 +283,27 @@ fn merge_nominal_splits(
     let success: Vec<Option<usize>> = (0..n_skills)
         .map(|s| most_nominal(k, &labels, explorations, s))
         .collect();
-    // Per mode whose nominal explorations are all its members (`all`) or most of them, their
-    // skills (sorted, once each).
-    let nominal_skills = |m: usize, all: bool| -> Option<Vec<usize>> {
-        let members: Vec<&Exploration> = explorations
-            .iter()
-            .zip(&labels)
-            .filter(|(_, l)| **l == m)
-            .map(|(e, _)| e)
-            .collect();
-        let nominal = members.iter().filter(|e| e.nominal).count();
-        let enough = if all {
-            nominal == members.len()
-        } else {
-            2 * nominal > members.len()
-        };
-        if members.is_empty() || !enough {
-            return None;
+    // Per mode, in one pass: how many members, how many of them nominal, and the nominal
+    // members' skills (sorted, once each).
+    let mut members = vec![0usize; k];
+    let mut nominal = vec![0usize; k];
+    let mut skills_of: Vec<Vec<usize>> = vec![Vec::new(); k];
+    for (e, &l) in explorations.iter().zip(&labels) {
+        members[l] += 1;
+        if e.nominal {
+            nominal[l] += 1;
+            skills_of[l].push(e.skill);
         }
-        let mut skills: Vec<usize> = members
-            .iter()
-            .filter(|e| e.nominal)
-            .map(|e| e.skill)
-            .collect();
+    }
+    for skills in skills_of.iter_mut() {
         skills.sort_unstable();
         skills.dedup();
-        Some(skills)
-    };
-    let nominal_only: Vec<Option<Vec<usize>>> = (0..k).map(|m| nominal_skills(m, true)).collect();
+    }
+    let skills_if =
+        |m: usize, enough: bool| (members[m] > 0 && enough).then(|| skills_of[m].clone());
+    let nominal_only: Vec<Option<Vec<usize>>> = (0..k)
+        .map(|m| skills_if(m, nominal[m] == members[m]))
+        .collect();
     // What merges: a success mode only when nominal-only (every success mode is mostly its
     // skill's nominal explorations), any other cluster when mostly nominal.
     let mergeable: Vec<Option<Vec<usize>>> = (0..k)
@@ -318,7 +311,7 @@ fn merge_nominal_splits(
             if success.contains(&Some(m)) {
                 nominal_only[m].clone()
             } else {
-                nominal_skills(m, false)
+                skills_if(m, 2 * nominal[m] > members[m])
             }
         })
         .collect();
