@@ -190,11 +190,13 @@ def oracle_agreement(pairs: list[tuple[bool, bool]]) -> dict:
 TEMPLATE_SMOOTHING = 0.1
 
 
-def _judged_mode(graph: ManipulationGraph, skill: int, x: np.ndarray) -> int | None:
-    """The mode the replay reads an exploration after ``skill`` as (not after a recovery)."""
+def _judged(graph: ManipulationGraph, skill: int, x: np.ndarray) -> tuple[int | None, bool]:
+    """The mode the replay reads an exploration after ``skill`` as (not after a recovery),
+    and whether that reading is the skill's success."""
     from manigraph.policies.replay import judge_exploration
 
-    return judge_exploration(graph, skill, x, False)[1][2].mode
+    success, _, verdict = judge_exploration(graph, skill, x, False)[1]
+    return verdict.mode, bool(success)
 
 
 def mode_detection(graph: ManipulationGraph, train, train_labels, held_out):
@@ -214,7 +216,12 @@ def mode_detection(graph: ManipulationGraph, train, train_labels, held_out):
     and beside it the verdict among all
     the graph's modes (``detection_rate_all_modes``: unscrewing's twists explored, with seed
     2, nearer other skills' modes than their own success, which the traversal never weighs
-    against them). (The state before the
+    against them). Beside the mode, ``outcome_rate``: how often that verdict's outcome is the
+    expected mode's, the skill's success read as success and a failure mode as anything else
+    (another failure mode, or novel), whichever mode it names: what the oracle's reward and
+    termination rest on (a grasp at the papers' sizes, seed 1, split a missed pinch over two
+    failure modes of the pinch, and held-out ones fell more often into the one that fewer
+    training ones were in). (The state before the
     first skill is explored too and counts as that skill's: the grasp's empty hand up high
     before the reach and at the table after a reach whose thumb missed share skill and
     contact state, and mode discovery tells them apart; keyed by skill and state alone, the
@@ -264,7 +271,12 @@ def mode_detection(graph: ManipulationGraph, train, train_labels, held_out):
     for mode in graph.modes:
         m = mode["id"]
         idx = [i for i, e in enumerate(expected) if e == m]
-        judged = sum(int(_judged_mode(graph, int(skills[i]), feats[i]) == m) for i in idx)
+        said = [_judged(graph, int(skills[i]), feats[i]) for i in idx]
+        judged = sum(int(said_mode == m) for said_mode, _ in said)
+        outcome = sum(
+            int(success == (graph.success_mode(int(skills[i])) == m))
+            for i, (_, success) in zip(idx, said, strict=True)
+        )
         among_all = sum(int(graph.classify(feats[i]).mode == m) for i in idx)
         row = {
             "id": m,
@@ -273,6 +285,7 @@ def mode_detection(graph: ManipulationGraph, train, train_labels, held_out):
             "skills": mode["skills"],
             "detection_rate": judged / len(idx) if idx else None,
             "detection_rate_all_modes": among_all / len(idx) if idx else None,
+            "outcome_rate": outcome / len(idx) if idx else None,
             "explorations": len(idx),
         }
         if templates is not None:

@@ -228,6 +228,9 @@ def test_mode_detection_expects_each_step_of_an_execution_in_its_own_mode():
         def judge(self, skill, feature, features=None, detector="exploration"):
             return True, False, self.classify(feature)
 
+        def success_mode(self, skill):
+            return 0
+
     train, held = explorations(3), explorations(2)
     np.testing.assert_array_equal(held.plan_steps(), [0, 1, 0, 1])
     rows = mode_detection(TwoModes(), train, [0, 1, 0, 1, 0, 1], held)
@@ -265,6 +268,57 @@ def test_mode_detection_expects_each_step_of_an_execution_in_its_own_mode():
 
     rows = mode_detection(NovelByTheElectrodes(), train, [0, 1, 0, 1, 0, 1], held)
     assert [r["detection_rate"] for r in rows] == [1.0, 1.0]
+
+
+def test_outcome_rate_counts_a_sibling_failure_mode_as_the_failure_it_is():
+    """A failure state split over two failure modes of one skill: a held-out exploration read
+    in the sibling mode, or as novel, misses the expected mode but not the failure."""
+    import numpy as np
+
+    from manigraph.pipeline.learn import ExplorationSet
+    from manigraph.policies.evaluation import mode_detection
+
+    def explorations(values, states) -> ExplorationSet:
+        # One single-window exploration per execution, all after skill 0; its value is the
+        # mode the detector reads it as (-1: novel).
+        n = len(values)
+        return ExplorationSet(
+            np.array(values, float)[:, None], np.zeros(n, int), np.zeros(n, bool),
+            np.arange(n), np.arange(n), states,
+        )  # fmt: skip
+
+    class Verdict:
+        def __init__(self, mode):
+            self.mode, self.novel = mode, mode is None
+
+    class SplitFailure:  # skill 0 succeeds in mode 0 and fails in modes 1 and 2
+        num_modes = 3
+        modes = [
+            {"id": 0, "kind": "success", "skills": [0]},
+            {"id": 1, "kind": "failure", "skills": [0]},
+            {"id": 2, "kind": "failure", "skills": [0]},
+        ]
+
+        def success_mode(self, skill):
+            return 0
+
+        def classify(self, feature):
+            return Verdict(None if feature[0] < 0 else int(feature[0]))
+
+        def judge(self, skill, feature, features=None, detector="exploration"):
+            v = self.classify(feature)
+            return v.mode == 0, v.mode not in (None, 0), v
+
+    ok, missed = ["ok"] * 3, ["missed"] * 4
+    train = explorations([0, 0, 0, 1, 1, 1, 2], ok + missed)
+    # Held out: one success read as a failure; the misses read in the sibling mode and novel.
+    held = explorations([0, 1, 2, 2, -1], ok[:2] + missed[:3])
+    rows = mode_detection(SplitFailure(), train, [0, 0, 0, 1, 1, 1, 2], held)
+    assert [(r["detection_rate"], r["outcome_rate"], r["explorations"]) for r in rows] == [
+        (0.5, 0.5, 2),
+        (0.0, 1.0, 3),
+        (None, None, 0),
+    ]
 
 
 def test_exploration_state_names_the_contact_at_rest_and_what_the_movements_reached():

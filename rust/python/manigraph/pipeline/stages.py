@@ -551,13 +551,14 @@ def render_markdown(r: dict) -> str:
         f"## Modes: {len(r['modes'])} ({sum(m['kind'] == 'success' for m in r['modes'])} success)",
         "",
         "Held-out detection by the manipulation graph's (spectral) mode detector as graph",
-        "traversal judges (against the success and failure modes of the skill just run), the",
-        "same detector among all modes, and contact-state templates (002) learned from the",
-        "same modes' region patterns.",
+        "traversal judges (against the success and failure modes of the skill just run); how",
+        "often that verdict's outcome (success or failure, whichever mode) was the expected",
+        "mode's; the same detector among all modes; and contact-state templates (002) learned",
+        "from the same modes' region patterns.",
         "",
-        "| mode | kind | skills | ground-truth state | held-out detection | among all modes "
-        "| templates |",
-        "|---|---|---|---|---|---|---|",
+        "| mode | kind | skills | ground-truth state | held-out detection | outcome right "
+        "| among all modes | templates |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for m in r["modes"]:
         d = (
@@ -565,10 +566,12 @@ def render_markdown(r: dict) -> str:
             if m["detection_rate"] is None
             else f"{m['detection_rate']:.0%} of {m['explorations']}"
         )
-        a, t = m.get("detection_rate_all_modes"), m.get("template_detection_rate")
-        a, t = ("n/a" if v is None else f"{v:.0%}" for v in (a, t))
+        o, a, t = (
+            "n/a" if m.get(k) is None else f"{m[k]:.0%}"
+            for k in ("outcome_rate", "detection_rate_all_modes", "template_detection_rate")
+        )
         lines.append(
-            f"| M{m['id']} | {m['kind']} | {m['skills']} | {m['state']} | {d} | {a} | {t} |"
+            f"| M{m['id']} | {m['kind']} | {m['skills']} | {m['state']} | {d} | {o} | {a} | {t} |"
         )
     o = r["oracle"]
     lines += [
