@@ -202,40 +202,35 @@ def _judged(graph: ManipulationGraph, skill: int, x: np.ndarray) -> tuple[int | 
 def mode_detection(graph: ManipulationGraph, train, train_labels, held_out):
     """Per-mode detection rates on held-out explorations (METHODS §5).
 
-    A held-out exploration is expected in the mode that most training explorations of its
-    kind fell into: the same skill before it, at the same step of its execution, and the
-    same ground-truth state (``learn.exploration_state``: the contact at rest and the first
-    change the exploratory movements brought about); it counts as detected when the
-    detector's verdict on it (the mean of its windows) is that mode. The verdict is the one
-    graph traversal reaches (``detection_rate``; METHODS §5: each end-of-skill signal is
-    classified against the success and failure modes of the skill just run,
-    ``ManipulationGraph.judge``, on the features the replay judges an exploration on,
-    ``replay.exploration_features``: one that matches no mode on all its features is read by
-    the world contact, as the evaluation's replay reads it; unscrewing's late twists with
-    seed 1, the screwdriver sitting anew in the hand, read novel by the electrodes alone),
-    and beside it the verdict among all
-    the graph's modes (``detection_rate_all_modes``: unscrewing's twists explored, with seed
-    2, nearer other skills' modes than their own success, which the traversal never weighs
-    against them). Beside the mode, ``outcome_rate``: how often that verdict's outcome is the
-    expected mode's, the skill's success read as success and a failure mode as anything else
-    (another failure mode, or novel), whichever mode it names: what the oracle's reward and
-    termination rest on (a grasp at the papers' sizes, seed 1, split a missed pinch over two
-    failure modes of the pinch, and held-out ones fell more often into the one that fewer
-    training ones were in). (The state before the
-    first skill is explored too and counts as that skill's: the grasp's empty hand up high
-    before the reach and at the table after a reach whose thumb missed share skill and
-    contact state, and mode discovery tells them apart; keyed by skill and state alone, the
-    missed reach's held-out explorations counted as misses of the hand-up-high mode. Naming
-    modes by state alone, before, counted an exploration for every mode of its state that
-    lists its skill, so that each of those two missed the explorations the other detected.)
-    Each mode is named by the state most of its training explorations probed; a held-out
-    exploration of a kind no training exploration showed is expected in the first mode of its
-    state's name that lists its skill.
+    Each held-out exploration is expected in the mode most training explorations of its kind
+    fell into: the same skill before it, the same step of its execution and the same
+    ground-truth state (``learn.exploration_state``: the contact at rest and the first change
+    the exploratory movements brought about; evaluation only). The step counts because the
+    state before the first skill is explored too and counts as that skill's: the grasp's empty
+    hand up high before the reach and at the table after a reach whose thumb missed share
+    skill and state, and mode discovery tells them apart. A kind no training exploration
+    showed is expected in the first mode of its state's name (the state most of a mode's
+    training explorations probed) that lists its skill.
 
-    Beside the spectral detector, the contact-state templates of 002
-    (``template_detection_rate``): templates learned by counting the 15-region level
-    patterns of each discovered mode's training explorations (the modes' own labels, no
-    ground truth), each held-out exploration given the template of maximum posterior.
+    Per mode:
+
+    - ``detection_rate``: the verdict graph traversal reaches is that mode (METHODS §5: each
+      end-of-skill signal read against the success and failure modes of the skill just run,
+      ``ManipulationGraph.judge``, on the features the replay judges an exploration on,
+      ``replay.judge_exploration``: one that matches no mode on all its features is read by
+      the world contact);
+    - ``outcome_rate``: that verdict's outcome is the expected mode's, the skill's success
+      read as success and a failure mode as anything else (another failure mode, or novel),
+      whichever mode it names: what the oracle's reward and termination rest on. A failure
+      state split over two failure modes of one skill (the grasp's missed pinch at the
+      papers' sizes, seed 1) misses the mode, not the failure;
+    - ``detection_rate_all_modes``: the same detector among all the graph's modes, which
+      traversal never weighs against each other (unscrewing's twists with seed 2 explored
+      nearer other skills' modes than their own success);
+    - ``template_detection_rate``: the contact-state templates of 002, learned by counting
+      the 15-region level patterns of each discovered mode's training explorations (the
+      modes' own labels, no ground truth), each held-out exploration given the template of
+      maximum posterior.
     """
     feats, skills, _, _ = held_out.per_exploration()
     states, steps = held_out.exploration_states(), held_out.plan_steps()

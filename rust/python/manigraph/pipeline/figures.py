@@ -174,16 +174,20 @@ def plot_rates(path: Path, policies: dict, modes: list[dict], events: list[dict]
     width = 0.4 if with_templates else 0.8
     at = x - width / 2 * with_templates
     axes[1].bar(at, det, width, color=colors, label="spectral (graph traversal)")
-    among_all = [m.get("detection_rate_all_modes") for m in modes]
-    if any(v is not None for v in among_all):
-        axes[1].plot(
-            at,
-            [np.nan if v is None else v for v in among_all],
-            "k_",
-            markersize=12,
-            markeredgewidth=2,
-            label="spectral, among all modes",
-        )
+    for key, marker, label in (
+        ("detection_rate_all_modes", "k_", "spectral, among all modes"),
+        ("outcome_rate", "kx", "spectral, outcome right"),
+    ):
+        values = [m.get(key) for m in modes]
+        if any(v is not None for v in values):
+            axes[1].plot(
+                at,
+                [np.nan if v is None else v for v in values],
+                marker,
+                markersize=12 if marker == "k_" else 7,
+                markeredgewidth=2,
+                label=label,
+            )
     if with_templates:
         tem = [m.get("template_detection_rate") or 0 for m in modes]
         axes[1].bar(
