@@ -24,7 +24,12 @@ def test_bundled_demo_is_the_seeded_generator_output():
     fresh = grasp_demonstration(seed=0)
     assert bundled.events == fresh.events
     for name in MODALITIES:
-        np.testing.assert_array_equal(bundled.signals[name], fresh.signals[name])
+        # Up to the last bit: numpy's vectorised float kernels round differently between
+        # releases (numpy 2.4.6 differs from the one that wrote the file by up to 3e-16 in 2%
+        # of the pose's values); bit-identical reruns are the next test's.
+        np.testing.assert_allclose(
+            bundled.signals[name], fresh.signals[name], rtol=1e-12, atol=1e-12
+        )
 
 
 def test_generator_is_deterministic_and_seed_dependent():
