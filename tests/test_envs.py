@@ -316,6 +316,20 @@ def test_an_unscrew_probe_runs_through_the_rest_of_the_plan_whatever_the_graph(m
     env.close()
 
 
+def test_peg_and_unscrew_probe_the_rest_of_the_plan_and_the_grasp_one_skill():
+    """How many next skills a recovery's probe runs at least (``Task.probe_length``): the
+    straight groove's graph at the papers' sizes has the hole's top and its bottom as two
+    skills, and recoveries of the groove entry probed by the top alone were seldom confirmed;
+    the grasp's probe stays one skill (its place and release have their own rule,
+    ``exploration.confirm_by_probe``)."""
+    from manigraph.envs.tasks import TaskConfig, make_task
+
+    plan = list(range(4))
+    for task, least in (("peg", [3, 2, 1, 0]), ("unscrew", [3, 2, 1, 0]), ("grasp", [1] * 4)):
+        probe = make_task(TaskConfig(task))
+        assert [probe.probe_length(plan, at) for at in range(4)] == least, task
+
+
 def _rest_of_plan_succeeds(env) -> bool:
     """Ground truth (test harness only): the plan's skills after the failed one, run open loop
     from here with the explorations after each, as the open-loop replay does, loosen the
