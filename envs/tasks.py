@@ -148,9 +148,9 @@ class Task:
     recovery_skips_ahead: bool = True
     #: How many of the plan's next skills a recovery's probe runs at least before its
     #: explorations judge the last one (``envs.exploration.confirm_by_probe``; it runs more
-    #: where a skill's success shows nothing the one after it needs, and where the task's
-    #: :meth:`probe_length` asks for more).
-    probe_skills: int = 1
+    #: where a skill's success shows nothing the one after it needs); None: the rest of the
+    #: plan.
+    probe_skills: int | None = 1
     #: How a learned recovery acts: ``"recovery"``, 2 mm steps of the hand's force-position
     #: controller (``envs.driver``), or ``"retry"``, corrective retries of the failed skill
     #: from a displaced start (``envs.retry``).
@@ -199,7 +199,7 @@ class Task:
     def probe_length(self, plan: list, at: int) -> int:
         """How many skills of ``plan`` (a list of :class:`~manigraph.skills.PlannedSkill`)
         after index ``at``, the skill a recovery is confirmed for, its probe runs at least."""
-        return self.probe_skills
+        return len(plan) - 1 - at if self.probe_skills is None else self.probe_skills
 
 
 class GraspTask(Task):
@@ -356,17 +356,16 @@ class UnscrewTask(Task):
     #: per N m they were inputs of 0.02 to the policy network.
     wrist_units = (0.25, 0.025)
 
-    def probe_length(self, plan: list, at: int) -> int:
-        """Through the rest of the plan: a landing that reads as success after the turn, the
-        insert or the first twist can still fail a later twist (the blade at the head's end
-        walked out of the slot). Judged by their last skill, retries landed along the slot
-        agree with ground truth (the rest of the plan run open loop after them,
-        ``benches/unscrew_probe_agreement.py``) in 23 of 24 with seed 0's graph, 24 of 24 with
-        seed 1's and 15 of 16 with seed 2's, no bad landing confirmed; probes through the
-        first twist after the insert agreed in 21 of 24, 24 of 24 and 12 of 16 (seed 2: 4 bad
-        landings confirmed, and PPO learned to land there), through the turn and the insert
-        less. A confirmed retry's probe takes about 1.5 times as long (seed 2: 19 s, 13 s)."""
-        return len(plan) - 1 - at
+    #: Through the rest of the plan: a landing that reads as success after the turn, the
+    #: insert or the first twist can still fail a later twist (the blade at the head's end
+    #: walked out of the slot). Judged by their last skill, retries landed along the slot
+    #: agree with ground truth (the rest of the plan run open loop after them,
+    #: ``benches/unscrew_probe_agreement.py``) in 23 of 24 with seed 0's graph, 24 of 24 with
+    #: seed 1's and 15 of 16 with seed 2's, no bad landing confirmed; probes through the
+    #: first twist after the insert agreed in 21 of 24, 24 of 24 and 12 of 16 (seed 2: 4 bad
+    #: landings confirmed, and PPO learned to land there), through the turn and the insert
+    #: less. A confirmed retry's probe takes about 1.5 times as long (seed 2: 19 s, 13 s).
+    probe_skills = None
 
     def scene(self, perturbation: Perturbation = NOMINAL) -> Scene:
         return scenes.unscrew_scene(
@@ -449,22 +448,21 @@ class UnscrewTask(Task):
 class PegTask(Task):
     """Slide a held peg over the board into a groove, follow it to the hole and insert it."""
 
+    #: Through the rest of the plan, as unscrewing's. At the papers' sizes (10
+    #: demonstrations) the straight groove's graph has the hole's top and its bottom as two
+    #: skills after the groove entry; a recovery into the groove probed by the hole's top
+    #: alone was judged on explorations at the top, which PPO's recoveries seldom passed (16%
+    #: of its first training episodes confirmed, none of the last 50 from 13,000 steps on; the
+    #: learned recovery 8 of 20 perturbed executions, 3 false positives). Probed through the
+    #: bottom: 88% of its last 50 training episodes confirmed, the learned recovery 20 of 20,
+    #: agreement 100% of 160. The quick graph's groove entry ends at the hole's top, and its
+    #: one skill after it is the rest of its plan.
+    probe_skills = None
+
     def __init__(self, config: TaskConfig) -> None:
         super().__init__(config)
         turn = () if config.groove == "straight" else ("corner",)
         self.events = ("surface_contact", "groove_entry", *turn, "hole_top", "hole_bottom")
-
-    def probe_length(self, plan: list, at: int) -> int:
-        """Through the rest of the plan, as unscrewing's. At the papers' sizes (10
-        demonstrations) the straight groove's graph has the hole's top and its bottom as two
-        skills after the groove entry; a recovery into the groove probed by the hole's top
-        alone was judged on explorations at the top, which PPO's recoveries seldom passed (16%
-        of its first training episodes confirmed, none of the last 50 from 13,000 steps on; the
-        learned recovery 8 of 20 perturbed executions, 3 false positives). Probed through the
-        bottom: 88% of its last 50 training episodes confirmed, the learned recovery 20 of 20,
-        agreement 100% of 160. The quick graph's groove entry ends at the hole's top, and its
-        one skill after it is the rest of its plan."""
-        return len(plan) - 1 - at
 
     def scene(self, perturbation: Perturbation = NOMINAL) -> Scene:
         return scenes.peg_scene(
