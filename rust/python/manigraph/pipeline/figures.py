@@ -174,9 +174,9 @@ def plot_rates(path: Path, policies: dict, modes: list[dict], events: list[dict]
     width = 0.4 if with_templates else 0.8
     at = x - width / 2 * with_templates
     axes[1].bar(at, det, width, color=colors, label="spectral (graph traversal)")
-    for key, marker, label in (
-        ("detection_rate_all_modes", "k_", "spectral, among all modes"),
-        ("outcome_rate", "kx", "spectral, outcome right"),
+    for key, marker, size, label in (
+        ("detection_rate_all_modes", "k_", 12, "spectral, among all modes"),
+        ("outcome_rate", "kx", 7, "spectral, outcome right"),
     ):
         values = [m.get(key) for m in modes]
         if any(v is not None for v in values):
@@ -184,7 +184,7 @@ def plot_rates(path: Path, policies: dict, modes: list[dict], events: list[dict]
                 at,
                 [np.nan if v is None else v for v in values],
                 marker,
-                markersize=12 if marker == "k_" else 7,
+                markersize=size,
                 markeredgewidth=2,
                 label=label,
             )
