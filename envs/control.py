@@ -51,6 +51,10 @@ class Motion:
     force: np.ndarray = field(default_factory=lambda: np.zeros(3))  # desired contact force, N
     hold: float = 0.0  # seconds to keep commanding the target after arriving
     via: np.ndarray | None = None  # optional offset of the path's midpoint (human-like paths)
+    # Optional tcp x, y (K, 2) the path passes through on its way to the target: a hand tracing
+    # a curve in the plane. The minimum-jerk phase runs along the polyline's length (the hand
+    # does not stop at them); height and orientation move as in a straight motion.
+    waypoints: np.ndarray | None = None
 
     @property
     def frames(self) -> int:
@@ -99,9 +103,12 @@ class Controller:
         overtravel = np.asarray(motion.force, dtype=float) / BASE_KP_LINEAR
         grip = np.asarray(motion.grip, dtype=float)
         travel = motion.target - start
+        trace = None if motion.waypoints is None else _Trace(start[:2], motion)
         for k in range(motion.frames):
             s = min_jerk((k + 1) / n_move)
             pose = start + s * travel
+            if trace is not None:
+                pose[:2] = trace.at(s)
             if motion.via is not None:
                 pose = pose + np.sin(np.pi * min(1.0, (k + 1) / n_move)) * motion.via
             cmd = pose.copy()
@@ -118,3 +125,21 @@ class Controller:
         self.pose = motion.target.copy()
         self.grip = np.asarray(motion.grip, dtype=float)
         return frames, False
+
+
+class _Trace:
+    """A motion's path in the plane, from its start through its waypoints to its target."""
+
+    def __init__(self, start: np.ndarray, motion: Motion) -> None:
+        pts = np.vstack([start, np.asarray(motion.waypoints, dtype=float), motion.target[:2]])
+        self.points = pts
+        self.cumulative = np.concatenate(
+            [[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))]
+        )
+
+    def at(self, s: float) -> np.ndarray:
+        total = self.cumulative[-1]
+        if total == 0.0:
+            return self.points[-1].copy()
+        d = s * total
+        return np.array([np.interp(d, self.cumulative, self.points[:, i]) for i in range(2)])

@@ -11,10 +11,11 @@ from manigraph.envs.tasks import TaskConfig
 
 class PegInHoleEnv(OracleEnv):
     """## Description
-    The hand holds a peg in a pinch, puts it down on a board, slides it into a groove (curved,
-    straight or square) that leads to a hole with 0.5-1 mm clearance, and inserts it. The
-    failure case ``miss_groove`` moves the board 7-11 mm across the groove: the peg slides over
-    the surface beside it; recovery has to find the groove.
+    The hand holds a peg in a pinch, puts it down on a board, slides it into a groove (straight;
+    square, a leg into a corner and one to the hole; or curved, an S bend into such a corner)
+    that leads to a hole with 0.5-1 mm clearance, and inserts it. The failure case
+    ``miss_groove`` moves the board 7-11 mm across the groove: the peg slides over the surface
+    beside it; recovery has to find the groove.
 
     ## Action Space
     ``Box(-1, 1, (6,), float32)``: per step (50 ms, 5 frames) the tcp moves by up to 2 mm in
@@ -65,7 +66,10 @@ class PegInHoleEnv(OracleEnv):
 
     ## Version History
     - v0: initial release; the retry kind added (same version: the other kinds unchanged); the
-      retry's electrodes relative to the episode's first frames, no longer to the failure.
+      retry's electrodes relative to the episode's first frames, no longer to the failure;
+      the curved board an S bend into a corner (was a quarter circle into the hole), and on
+      the square and curved boards the demonstrations push on into the corner's and the
+      groove's end (the straight groove unchanged).
     """
 
     def __init__(

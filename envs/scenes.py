@@ -179,32 +179,63 @@ PEG_RADIUS = 0.004
 PEG_SHAFT = 0.035  # shaft length below the handle
 HANDLE_HALF = (0.03, 0.012, 0.008)
 HOLE_DEPTH = 0.015
-GROOVE_LEAD = 0.035  # the groove's start, this far from the hole along the path
+GROOVE_LEAD = 0.035  # the corner (square and curved grooves), this far before the hole
 BOARD_RECT: Rect = (-0.09, 0.04, -0.07, 0.04)
+#: The curved groove's S bend: it runs from x = S_BEND[0] to S_BEND[1], level at both ends,
+#: and moves the groove S_BEND[2] across (its mouth at y = -GROOVE_LEAD + S_BEND[2]).
+S_BEND = (-0.044, -0.008, 0.012)
 
 
 def groove_path(shape: str) -> np.ndarray:
-    """Groove centre line (N, 2) from its start to the hole at the origin."""
+    """Groove centre line (N, 2) from its start to the hole at the origin.
+
+    The square and curved grooves end in a corner (001 §4.1 labels "reaching the corner of the
+    groove" on the curved one too): the first leg runs in +x into an end wall, the second in +y
+    to the hole. The curved groove's first leg is an S bend between two level stubs.
+    """
     if shape == "straight":
         return np.array([[-0.06, 0.0], [0.0, 0.0]])
     if shape == "square":
         return np.array([[-0.05, -GROOVE_LEAD], [0.0, -GROOVE_LEAD], [0.0, 0.0]])
     if shape == "curved":
-        r = GROOVE_LEAD
-        theta = np.linspace(0.0, np.pi / 2, 19)
-        arc = np.stack([-r + r * np.sin(theta), -r * np.cos(theta)], axis=1)
-        return np.concatenate([[[-0.05, -r]], arc])
+        return np.concatenate(
+            [[[-0.05, -GROOVE_LEAD + S_BEND[2]]], s_bend(61), [[0.0, -GROOVE_LEAD], [0.0, 0.0]]]
+        )
     raise ValueError(f"unknown groove shape {shape!r}; known: {list(GROOVES)}")
 
 
+def s_bend(n: int) -> np.ndarray:
+    """(n, 2) points of the curved groove's S bend: a smoothstep, level at both ends."""
+    x0, x1, rise = S_BEND
+    u = np.linspace(0.0, 1.0, n)
+    y = -GROOVE_LEAD + rise * (1.0 - (3 * u**2 - 2 * u**3))
+    return np.stack([x0 + (x1 - x0) * u, y], axis=1)
+
+
 def corner_point(shape: str) -> np.ndarray | None:
-    """Where the groove turns (the 'corner' event); None for the straight groove."""
-    if shape == "square":
-        return np.array([0.0, -GROOVE_LEAD])
-    if shape == "curved":
-        r = GROOVE_LEAD  # the middle of the bend
-        return np.array([-r + r * np.sin(np.pi / 4), -r * np.cos(np.pi / 4)])
-    return None
+    """Where the groove turns (the 'corner' event; its end wall is at +x); None if straight."""
+    return None if shape == "straight" else np.array([0.0, -GROOVE_LEAD])
+
+
+def _bend_walls(centre: np.ndarray, hw: float, thickness: float, z0: float) -> list[str]:
+    """Box chains along both sides of a bent groove centre line (N, 2), ``hw`` from it."""
+    d = np.gradient(centre, axis=0)
+    normal = np.stack([-d[:, 1], d[:, 0]], axis=1) / np.linalg.norm(d, axis=1)[:, None]
+    heading = np.arctan2(d[:, 1], d[:, 0])
+    # Lengthen each box by what the sharpest turn between neighbours opens at the far face.
+    extra = thickness * np.tan(np.max(np.abs(np.diff(heading))) / 2) + 0.0001
+    walls = []
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        edge = centre + sign * (hw + thickness / 2) * normal
+        for i, (a, b) in enumerate(zip(edge[:-1], edge[1:], strict=True)):
+            mid, step = (a + b) / 2, b - a
+            walls.append(
+                f'<geom name="wall_{side}{i}" type="box" size="{np.linalg.norm(step) / 2 + extra:.6f} '
+                f'{thickness / 2:.6f} {GROOVE_DEPTH / 2:.6f}" pos="{mid[0]:.6f} {mid[1]:.6f} '
+                f'{z0 + GROOVE_DEPTH / 2:.6f}" euler="0 0 {np.arctan2(step[1], step[0]):.6f}" '
+                'rgba="0.7 0.55 0.35 1"/>'
+            )
+    return walls
 
 
 def check_clearance(clearance: float) -> None:
@@ -231,44 +262,25 @@ def peg_scene(shape: str, clearance: float, board_xy=(0.0, 0.0), friction: float
         _boxes("floor_base", [board], 0.0, z_floor - HOLE_DEPTH, "0.55 0.4 0.25 1"),
         _boxes("floor", rect_minus(board, [hole]), z_floor - HOLE_DEPTH, z_floor, "0.6 0.45 0.3 1"),
     ]
-    if shape in ("straight", "square"):
-        groove = []
-        for (x0, y0), (x1, y1) in zip(path[:-1], path[1:], strict=True):
-            groove.append((min(x0, x1) - hw, max(x0, x1) + hw, min(y0, y1) - hw, max(y0, y1) + hw))
-        parts.append(
-            _boxes("top", rect_minus(board, groove), z_floor, BOARD_TOP, "0.7 0.55 0.35 1")
-        )
+    walls = []
+    if shape == "curved":
+        x0, x1, rise = S_BEND
+        mouth, corner = path[0], path[-2]
+        legs = [(mouth, (x0, mouth[1])), ((x1, corner[1]), corner), (corner, path[-1])]
     else:
-        # The bend's bounding square is left at floor level and walled by chains of rotated boxes
-        # along the arc (axis-aligned steps would catch the peg).
-        r = GROOVE_LEAD
-        region: Rect = (-r - 0.012, 0.012, -r - 0.012, 0.012)
-        lead: Rect = (path[0, 0] - hw, -r, -r - hw, -r + hw)
-        parts.append(
-            _boxes("top", rect_minus(board, [region, lead]), z_floor, BOARD_TOP, "0.7 0.55 0.35 1")
-        )
-        walls = []
-        centre = np.array([-r, 0.0])
-        wall_w = 0.006
-        for side, radius in (("in", r - hw - wall_w / 2), ("out", r + hw + wall_w / 2)):
-            theta = np.linspace(0.0, np.pi / 2, 13)
-            pts = centre + radius * np.stack([np.sin(theta), -np.cos(theta)], axis=1)
-            for i, (a, b) in enumerate(zip(pts[:-1], pts[1:], strict=True)):
-                mid, d = (a + b) / 2, b - a
-                length = np.linalg.norm(d) / 2 + wall_w * 0.3
-                yaw = np.arctan2(d[1], d[0])
-                walls.append(
-                    f'<geom name="wall_{side}{i}" type="box" size="{length:.6f} {wall_w / 2:.6f} '
-                    f'{GROOVE_DEPTH / 2:.6f}" pos="{mid[0]:.6f} {mid[1]:.6f} '
-                    f'{z_floor + GROOVE_DEPTH / 2:.6f}" euler="0 0 {yaw:.6f}" rgba="0.7 0.55 0.35 1"/>'
-                )
-        # Close the groove's far end past the hole and fill the region's corners beside it.
-        walls.append(
-            f'<geom name="wall_end" type="box" size="{hw + wall_w:.6f} {wall_w / 2:.6f} '
-            f'{GROOVE_DEPTH / 2:.6f}" pos="0 {hw + wall_w / 2:.6f} {z_floor + GROOVE_DEPTH / 2:.6f}" '
-            'rgba="0.7 0.55 0.35 1"/>'
-        )
-        parts.append("\n      ".join(walls))
+        legs = list(zip(path[:-1], path[1:], strict=True))
+    groove = [
+        (min(a[0], b[0]) - hw, max(a[0], b[0]) + hw, min(a[1], b[1]) - hw, max(a[1], b[1]) + hw)
+        for a, b in legs
+    ]
+    if shape == "curved":
+        # The S bend between the level stubs: its bounding box is left at floor level and
+        # filled beside the groove by chains of rotated boxes (axis-aligned steps would catch
+        # the peg), thick enough to cover it.
+        groove.append((x0, x1, -GROOVE_LEAD - hw - 0.001, -GROOVE_LEAD + rise + hw + 0.001))
+        walls = _bend_walls(path[1:-2], hw, thickness=rise + 0.002, z0=z_floor)
+    parts.append(_boxes("top", rect_minus(board, groove), z_floor, BOARD_TOP, "0.7 0.55 0.35 1"))
+    parts.extend(walls)
     bx, by = board_xy
     board_body = f"""
     <body name="board" pos="{bx:.5f} {by:.5f} 0">

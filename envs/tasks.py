@@ -115,6 +115,10 @@ class TaskConfig:
 
 
 # -- helpers -----------------------------------------------------------------------------------
+def _polyline_length(points) -> float:
+    return float(np.linalg.norm(np.diff(np.asarray(points, dtype=float), axis=0), axis=1).sum())
+
+
 def _pose(x: float, y: float, z: float, yaw: float = 0.0) -> np.ndarray:
     return np.array([x, y, z, 0.0, 0.0, yaw])
 
@@ -445,6 +449,15 @@ class UnscrewTask(Task):
             self.loose = True
 
 
+#: How far past a cornered groove's leg end (the corner, the hole) a demonstrator pushes the
+#: peg, as a hand slides on until it feels the peg stop: the end wall stops it 0.75 mm past the
+#: corner's centre line (the hand then presses ~4.5 N into it through the base's impedance),
+#: the hole's far wall 0.25 mm past the hole's centre. Aimed at the hole itself, the peg ended
+#: that leg ~6 mm short (the drag along the groove tilts it in the grip) and the replay of the
+#: skill that ends there left it on the groove's floor in 5 of 6 nominal executions.
+END_PUSH = 0.003
+
+
 class PegTask(Task):
     """Slide a held peg over the board into a groove, follow it to the hole and insert it."""
 
@@ -459,10 +472,23 @@ class PegTask(Task):
     #: one skill after it is the rest of its plan.
     probe_skills = None
 
+    #: A cornered groove's peg is recovered by corrective retries (``envs.retry``): across,
+    #: along the first leg and with more force; not turned, the grip as it is (the peg stays
+    #: held), not up or down (a lower start only presses harder). In 2 mm steps PPO's
+    #: recoveries on the square board were confirmed in none of 20,000 steps: sliding across
+    #: into the groove reads as novel or as the hole's top (pushed sideways against a wall),
+    #: and the probe through the rest of the plan needs the landing near the skill's target
+    #: along the leg, as relative targets carry any offset on to the corner and beyond. A
+    #: retry of the failed slide displaced across by the board's offset was confirmed, and
+    #: succeeded, at 4 of 4 failure starts there.
+    CORNERED_RETRY = RetryExtents(displacement=(0.01, 0.015, 0.0), yaw=0.0, grip=0.0)
+
     def __init__(self, config: TaskConfig) -> None:
         super().__init__(config)
         turn = () if config.groove == "straight" else ("corner",)
         self.events = ("surface_contact", "groove_entry", *turn, "hole_top", "hole_bottom")
+        if turn:
+            self.recovery_kind, self.retry_extents = "retry", self.CORNERED_RETRY
 
     def scene(self, perturbation: Perturbation = NOMINAL) -> Scene:
         return scenes.peg_scene(
@@ -500,19 +526,33 @@ class PegTask(Task):
             Motion("approach", at(entry, top + 0.004), d(rng, 1.0), g),
             Motion("touch", at(entry, top - 0.002), d(rng, 0.8), g, force=push, hold=d(rng, 0.3)),
         ]
-        # Slide along the path; a curved groove is followed through its points.
-        pts = path[1:] if self.config.groove != "curved" else path[1::3]
-        if self.config.groove == "curved" and not np.allclose(pts[-1], path[-1]):
-            pts = np.concatenate([pts, path[-1:]])
-        lengths = np.linalg.norm(np.diff(np.concatenate([path[:1], pts]), axis=0), axis=1)
+        # Slide to the hole. A cornered groove's legs each end pushing on into their end wall
+        # (END_PUSH), the first held there a moment: reaching the corner is that contact. The S
+        # bend is traced in one motion.
+        slides = [(path[-1], None)]
+        if self.config.groove != "straight":
+            bend = path[1:-2] if self.config.groove == "curved" else None
+            slides = [
+                (path[-2] + np.array([END_PUSH, 0.0]), bend),
+                (path[-1] + np.array([0.0, END_PUSH]), None),
+            ]
         speed = 0.04 * float(np.exp(rng.normal(0, 0.1 * self.config.variability)))
-        for p, ell in zip(pts, lengths, strict=True):
-            hold = d(rng, 0.3) if self.config.groove == "square" and p is pts[0] else 0.0
+        previous = path[0]
+        for i, (target, through) in enumerate(slides):
+            length = _polyline_length([previous, *([] if through is None else through), target])
+            hold = d(rng, 0.3) if i < len(slides) - 1 else 0.0  # at the corner
             motions.append(
                 Motion(
-                    "slide", at(p, top - 0.004), max(0.25, ell / speed), g, force=push, hold=hold
+                    "slide",
+                    at(target, top - 0.004),
+                    max(0.25, length / speed),
+                    g,
+                    force=push,
+                    hold=hold,
+                    waypoints=through,
                 )
             )
+            previous = target
         bottom = top - scenes.GROOVE_DEPTH - scenes.HOLE_DEPTH
         motions.append(
             Motion(
@@ -543,9 +583,12 @@ class PegTask(Task):
             ),
         }
         if self.corner is not None:
-            reach = 0.0015  # the tip's centre gets within ~1 mm of the corner, no closer
+            # Against the corner's end wall (at +x), where the peg's centre stops 0.75 mm past
+            # the corner's centre line.
+            play = scenes.GROOVE_WIDTH / 2 - scenes.PEG_RADIUS
+            dx, dy = tip[0] - self.corner[0], tip[1] - self.corner[1]
             out["corner"] = bool(
-                np.linalg.norm(tip[:2] - self.corner) < reach and tip[2] < floor + 0.001
+                dx > play - 0.00025 and abs(dy) < play + 0.0005 and tip[2] < floor + 0.001
             )
         return out
 

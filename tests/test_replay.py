@@ -1,10 +1,12 @@
 """Replaying a learned graph with the oracle's goal detection (the papers' execution)."""
 
 import numpy as np
+import pytest
 
 import manigraph.policies.replay as replay
 from manigraph.envs import failures
 from manigraph.envs.episodes import Episode
+from manigraph.envs.scenes import GROOVE_LEAD
 from manigraph.envs.tasks import NOMINAL
 
 
@@ -37,8 +39,6 @@ def test_the_failure_case_is_reported_where_it_happens(tiny_peg_run):
 
 
 def test_the_judge_is_checked():
-    import pytest
-
     with pytest.raises(ValueError, match="judge"):
         replay.GraphReplay([], None, goal_detection=False, judge="windows")
 
@@ -362,3 +362,29 @@ def test_a_pinch_by_the_edge_that_lifts_the_cylinder_is_judged_by_the_lift(monke
     assert detected == [True, False, True, True, True, True], detected
     assert (place, list(WORLD_CONTACT_FEATURES), "window") in judged
     assert result.success and result.oracle_goal
+
+
+@pytest.mark.parametrize("task", ["peg-square", "peg-curved"])
+def test_a_cornered_grooves_learned_plan_replays_into_the_hole(tmp_path, task):
+    """Skills move straight to their learned targets. The plan learned from 6 demonstrations
+    (as ``--quick``) has a skill ending where the peg meets the corner's end wall (BOCPD finds
+    that contact), the curved groove's S bend guides the straight move there, and the skill
+    ending at the hole's top carries the peg past the hole's near edge (the demonstrator
+    pushed on into the groove's end; aimed at the hole, the peg had stopped ~6 mm short).
+    Open loop, it succeeds in nominal worlds."""
+    from manigraph.envs.tasks import END_PUSH
+    from manigraph.pipeline.stages import Run, RunOptions
+
+    run = Run(tmp_path, task, RunOptions.quick(0), show=False)
+    plan = run.plan()
+    into_corner = np.array([END_PUSH, -GROOVE_LEAD])
+    assert min(np.linalg.norm(s.target[:2] - into_corner) for s in plan) < 0.0015
+    for k in range(3):
+        rng = np.random.default_rng([0, 17, 1, k])
+        p = failures.nominal(run.config, rng)
+        ep = Episode(run.config, p, seed=int(rng.integers(2**31)))
+        try:
+            replay.GraphReplay(plan, None, goal_detection=False).run(ep)
+            assert ep.recording().success, k
+        finally:
+            ep.close()

@@ -9,11 +9,21 @@ import numpy as np
 import pytest
 
 from manigraph.envs import dataset
+from manigraph.envs.control import Motion, rotation
 from manigraph.envs.episodes import Episode, demonstrate, extract_events
 from manigraph.envs.exploration import Skill, execute, explore
 from manigraph.envs.haptics import NoiseModel, electrode_array, vibration_array
-from manigraph.envs.scenes import BOARD_TOP, GROOVE_DEPTH, rect_minus
-from manigraph.envs.tasks import Perturbation, TaskConfig, TaskConfigError
+from manigraph.envs.scenes import (
+    BOARD_TOP,
+    GROOVE_DEPTH,
+    GROOVE_WIDTH,
+    HANDLE_HALF,
+    PEG_RADIUS,
+    PEG_SHAFT,
+    groove_path,
+    rect_minus,
+)
+from manigraph.envs.tasks import Perturbation, Polyline, TaskConfig, TaskConfigError
 
 NOMINAL = {
     "grasp": ("finger_contact", "grasp", "lift_off", "squeeze", "touch_down", "release"),
@@ -164,6 +174,56 @@ def test_peg_enters_the_hole_and_never_the_surface(nominal):
     assert tip_drop[-1] - handle_to_tip < BOARD_TOP - GROOVE_DEPTH - 0.014
 
 
+@pytest.mark.parametrize("name", ["peg-square", "peg-curved"])
+def test_the_peg_follows_a_cornered_groove_and_presses_into_its_end_wall(nominal, name):
+    """The demonstrator traces the groove (the curved one's S bend in one motion) with the tip
+    inside the groove's width, and pushes into the corner's end wall: the wall pushing back is
+    the corner's event, the wrist's Fx steps up there (before this, a demonstration stopped short
+    of the corner and the only change was the slide's vibration ending, 0.2 s early)."""
+    rec = nominal[name]
+    ev = dict(rec.events)
+    board = np.asarray(rec.perturbation.object_offset)
+    path = Polyline(groove_path(name.split("-")[1]) + board)
+    down = np.array([0.0, 0.0, -(HANDLE_HALF[2] + PEG_SHAFT)])  # the body's origin to the tip
+    tips = [p[:3] + rotation(*p[3:]) @ down for p in rec.object_pose]
+    # From just past the groove's mouth (the path starts a half width inside it) to the hole.
+    off_path = [path.distance(t) for t in tips[ev["groove_entry"] + 20 : ev["hole_top"]]]
+    assert max(off_path) < GROOVE_WIDTH / 2 - PEG_RADIUS + 0.00075
+    fx, k = rec.ft[:, 0], ev["corner"]
+    assert fx[k + 2 : k + 12].mean() > fx[k - 15 : k - 5].mean() + 0.5
+
+
+def test_cornered_grooves_recover_by_retries_the_straight_one_in_steps():
+    """A peg beside a cornered groove's first leg is recovered by a retry of the failed slide,
+    displaced (``PegTask.CORNERED_RETRY``), which keeps the peg held and upright."""
+    from manigraph.envs.tasks import make_task
+
+    assert make_task(config_for("peg-straight")).recovery_kind == "recovery"
+    for name in ("peg-square", "peg-curved"):
+        task = make_task(config_for(name))
+        assert task.recovery_kind == "retry"
+        extents = task.retry_extents
+        assert extents.grip == 0.0 and extents.yaw == 0.0 and extents.displacement[2] == 0.0
+        assert extents.displacement[1] >= 0.011  # across: the board moves up to 11 mm
+
+
+def test_a_motion_through_waypoints_passes_them_without_stopping():
+    ep = Episode(config_for("peg-straight"), seed=0)
+    try:
+        start = ep.controller.pose.copy()
+        target = start + np.array([0.03, 0.0, 0.0, 0, 0, 0])
+        waypoint = start[:2] + np.array([0.015, 0.01])
+        ep.run(Motion("trace", target, 1.0, ep.scene.grip, waypoints=waypoint[None]))
+        xy = np.array(ep.recording().actions)[:, :2]  # the commanded tcp positions
+    finally:
+        ep.close()
+    nearest = int(np.argmin(np.linalg.norm(xy - waypoint, axis=1)))
+    assert np.linalg.norm(xy[nearest] - waypoint) < 0.0005
+    speed = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+    assert speed[nearest] > 0.5 * speed.max()  # it passes the waypoint at speed
+    assert np.allclose(xy[-1], target[:2])
+
+
 @pytest.mark.parametrize(
     ("name", "perturbation", "missing"),
     [
@@ -191,8 +251,6 @@ def test_perturbations_unknown_to_the_replay_produce_the_papers_failures(
 
 
 def test_over_groove_says_whether_the_peg_is_inside_the_grooves_width():
-    from manigraph.envs.tasks import Polyline
-
     path = Polyline(np.array([[-0.06, 0.0], [0.0, 0.0], [0.0, 0.03]]))
     assert path.distance((-0.03, 0.002)) == pytest.approx(0.002)
     assert path.distance((0.003, -0.004)) == pytest.approx(0.005)
