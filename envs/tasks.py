@@ -481,7 +481,8 @@ class PegTask(Task):
     #: along the leg, as relative targets carry any offset on to the corner and beyond. A
     #: retry of the failed slide displaced across by the board's offset was confirmed, and
     #: succeeded, at 4 of 4 failure starts there; PPO's retries recover 10 of 10 perturbed
-    #: executions of the square's quick run, none of the curved board's (its peg, dragged
+    #: executions of the square's quick run and 20 of 20 of the curved board's at the papers'
+    #: sizes; none of its quick run's, whose graph lacks the groove entry (the peg, dragged
     #: beside the groove up to the corner, jams tilted in the S bend: docs, session 39).
     CORNERED_RETRY = RetryExtents(displacement=(0.01, 0.015, 0.0), yaw=0.0, grip=0.0)
 
