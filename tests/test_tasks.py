@@ -195,7 +195,8 @@ def test_the_peg_follows_a_cornered_groove_and_presses_into_its_end_wall(nominal
 
 def test_cornered_grooves_recover_by_retries_the_straight_one_in_steps():
     """A peg beside a cornered groove's first leg is recovered by a retry of the failed slide,
-    displaced (``PegTask.CORNERED_RETRY``), which keeps the peg held and upright."""
+    displaced (``PegTask.CORNERED_RETRY``): along and across, the peg held as it is, not turned,
+    not up or down."""
     from manigraph.envs.tasks import make_task
 
     assert make_task(config_for("peg-straight")).recovery_kind == "recovery"
