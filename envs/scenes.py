@@ -176,6 +176,7 @@ BOARD_TOP = 0.03
 GROOVE_DEPTH = 0.003
 GROOVE_WIDTH = 0.0095  # for a 8 mm peg: 0.75 mm of play each side
 PEG_RADIUS = 0.004
+PEG_PLAY = GROOVE_WIDTH / 2 - PEG_RADIUS  # the peg's centre off the groove's, at most (m)
 PEG_SHAFT = 0.035  # shaft length below the handle
 HANDLE_HALF = (0.03, 0.012, 0.008)
 HOLE_DEPTH = 0.015

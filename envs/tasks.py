@@ -581,14 +581,13 @@ class PegTask(Task):
             # deep: where a peg pushed across the groove's edge ends up, though it may hang
             # shallower than groove_entry's half depth. Not an event of the task.
             "over_groove": bool(
-                tip[2] < scenes.BOARD_TOP
-                and self.path.distance(tip) < scenes.GROOVE_WIDTH / 2 - scenes.PEG_RADIUS + 0.0005
+                tip[2] < scenes.BOARD_TOP and self.path.distance(tip) < scenes.PEG_PLAY + 0.0005
             ),
         }
         if self.corner is not None:
             # Against the corner's end wall (at +x), where the peg's centre stops 0.75 mm past
             # the corner's centre line.
-            play = scenes.GROOVE_WIDTH / 2 - scenes.PEG_RADIUS
+            play = scenes.PEG_PLAY
             dx, dy = tip[0] - self.corner[0], tip[1] - self.corner[1]
             out["corner"] = bool(
                 dx > play - 0.00025 and abs(dy) < play + 0.0005 and tip[2] < floor + 0.001
