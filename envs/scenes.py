@@ -263,23 +263,21 @@ def peg_scene(shape: str, clearance: float, board_xy=(0.0, 0.0), friction: float
         _boxes("floor_base", [board], 0.0, z_floor - HOLE_DEPTH, "0.55 0.4 0.25 1"),
         _boxes("floor", rect_minus(board, [hole]), z_floor - HOLE_DEPTH, z_floor, "0.6 0.45 0.3 1"),
     ]
-    walls = []
     if shape == "curved":
+        # Level stubs before and after the S bend. The bend's bounding box is left at floor
+        # level and filled beside the groove by chains of rotated boxes (axis-aligned steps
+        # would catch the peg), thick enough to cover it.
         x0, x1, rise = S_BEND
         mouth, corner = path[0], path[-2]
         legs = [(mouth, (x0, mouth[1])), ((x1, corner[1]), corner), (corner, path[-1])]
+        bend = [(x0, x1, -GROOVE_LEAD - hw - 0.001, -GROOVE_LEAD + rise + hw + 0.001)]
+        walls = _bend_walls(path[1:-2], hw, thickness=rise + 0.002, z0=z_floor)
     else:
-        legs = list(zip(path[:-1], path[1:], strict=True))
+        legs, bend, walls = list(zip(path[:-1], path[1:], strict=True)), [], []
     groove = [
         (min(a[0], b[0]) - hw, max(a[0], b[0]) + hw, min(a[1], b[1]) - hw, max(a[1], b[1]) + hw)
         for a, b in legs
-    ]
-    if shape == "curved":
-        # The S bend between the level stubs: its bounding box is left at floor level and
-        # filled beside the groove by chains of rotated boxes (axis-aligned steps would catch
-        # the peg), thick enough to cover it.
-        groove.append((x0, x1, -GROOVE_LEAD - hw - 0.001, -GROOVE_LEAD + rise + hw + 0.001))
-        walls = _bend_walls(path[1:-2], hw, thickness=rise + 0.002, z0=z_floor)
+    ] + bend
     parts.append(_boxes("top", rect_minus(board, groove), z_floor, BOARD_TOP, "0.7 0.55 0.35 1"))
     parts.extend(walls)
     bx, by = board_xy
