@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from manigraph._core import NonFiniteError, ShapeError
 from manigraph.envs.hand import BASE_KP_LINEAR, FINGER_LENGTH
 from manigraph.envs.simulation import Frame, Simulation
 
@@ -55,6 +56,17 @@ class Motion:
     # a curve in the plane. The minimum-jerk phase runs along the polyline's length (the hand
     # does not stop at them); height and orientation move as in a straight motion.
     waypoints: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.waypoints is not None:
+            w = np.asarray(self.waypoints, dtype=float)
+            if w.ndim != 2 or w.shape[1] != 2:
+                raise ShapeError(
+                    f"motion {self.name!r}: waypoints of shape {w.shape}, expected (K, 2) tcp x, y"
+                )
+            if not np.all(np.isfinite(w)):
+                raise NonFiniteError(f"motion {self.name!r}: non-finite waypoint")
+            self.waypoints = w
 
     @property
     def frames(self) -> int:
@@ -131,7 +143,7 @@ class _Trace:
     """A motion's path in the plane, from its start through its waypoints to its target."""
 
     def __init__(self, start: np.ndarray, motion: Motion) -> None:
-        pts = np.vstack([start, np.asarray(motion.waypoints, dtype=float), motion.target[:2]])
+        pts = np.vstack([start, motion.waypoints, motion.target[:2]])
         self.points = pts
         self.cumulative = np.concatenate(
             [[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))]

@@ -225,6 +225,16 @@ def test_a_motion_through_waypoints_passes_them_without_stopping():
     assert np.allclose(xy[-1], target[:2])
 
 
+def test_bad_waypoints_are_rejected_when_the_motion_is_made():
+    from manigraph import NonFiniteError, ShapeError
+
+    target = np.zeros(6)
+    with pytest.raises(ShapeError, match=r"waypoints of shape \(2, 3\)"):
+        Motion("trace", target, 1.0, waypoints=np.zeros((2, 3)))
+    with pytest.raises(NonFiniteError, match="non-finite waypoint"):
+        Motion("trace", target, 1.0, waypoints=np.array([[0.0, np.nan]]))
+
+
 @pytest.mark.parametrize(
     ("name", "perturbation", "missing"),
     [
