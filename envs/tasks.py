@@ -505,7 +505,8 @@ class PegTask(Task):
         self.peg = {sim.model.geom("peg_shaft").id}
         self.board = sim.geoms_of("board")
         self.tip = sim.model.site("peg_tip").id
-        self.board_xy = sim.data.body("board").xpos[:2].copy()
+        self.board_xy = sim.data.body("board").xpos[:2].copy()  # the hole's axis
+        self.hole_half = scenes.PEG_RADIUS + self.config.clearance / 2  # the hole's half width
         corner = scenes.corner_point(self.config.groove)
         self.corner = None if corner is None else corner + self.board_xy
         self.path = Polyline(scenes.groove_path(self.config.groove) + self.board_xy)
@@ -582,6 +583,15 @@ class PegTask(Task):
             # shallower than groove_entry's half depth. Not an event of the task.
             "over_groove": bool(
                 tip[2] < scenes.BOARD_TOP and self.path.distance(tip) < scenes.PEG_PLAY + 0.0005
+            ),
+            # The tip over the (square) hole's mouth, in the groove, however deep: where a
+            # cornered groove's last slide ends, the peg tilted in the grip and on the hole's
+            # rim, which hole_top's drop misses; a peg stopped short of the hole in the groove
+            # is not. Not an event of the task.
+            "at_hole": bool(
+                tip[2] < scenes.BOARD_TOP
+                and abs(tip[0] - self.board_xy[0]) < self.hole_half
+                and abs(tip[1] - self.board_xy[1]) < self.hole_half
             ),
         }
         if self.corner is not None:

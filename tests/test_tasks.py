@@ -284,6 +284,28 @@ def test_over_groove_says_whether_the_peg_is_inside_the_grooves_width():
     assert seen[-1] == ("insert", True) and seen[-2][1] is True
 
 
+def test_at_hole_says_the_tip_is_over_the_holes_mouth_not_short_of_it_in_the_groove():
+    cfg = config_for("peg-straight")
+    planned = Episode(cfg, seed=0)  # the teacher aims where the board was demonstrated
+    motions = planned.task.demonstration(planned.sim, planned.scene, np.random.default_rng(0))
+    planned.close()
+    seen = {}
+    # The board 8 mm further along the groove: the slide stops in the groove short of the hole.
+    for offset in (0.0, 0.008):
+        ep = Episode(cfg, Perturbation(object_offset=(offset, 0.0)), seed=0)
+        try:
+            for m in motions[:-1]:  # up to the end of the slide, before the insert
+                ep.run(m)
+                seen.setdefault(offset, []).append((m.name, ep.contact_state()))
+        finally:
+            ep.close()
+    touched, slid = seen[0.0][1][1], seen[0.0][-1][1]
+    assert not touched["at_hole"]  # on the surface before the groove
+    assert slid["at_hole"] and slid["hole_top"]
+    short = seen[0.008][-1][1]
+    assert short["over_groove"] and not short["at_hole"] and not short["hole_top"]
+
+
 def test_head_edge_says_the_blade_rests_on_the_heads_end_not_across_its_top():
     cfg = config_for("unscrew")
     planned = Episode(cfg, seed=0)  # the teacher aims where the screw was demonstrated
