@@ -200,12 +200,19 @@ def groove_path(shape: str) -> np.ndarray:
         return np.array([[-0.05, -GROOVE_LEAD], [0.0, -GROOVE_LEAD], [0.0, 0.0]])
     if shape == "curved":
         return np.concatenate(
-            [[[-0.05, -GROOVE_LEAD + S_BEND[2]]], s_bend(61), [[0.0, -GROOVE_LEAD], [0.0, 0.0]]]
+            [[[-0.05, -GROOVE_LEAD + S_BEND[2]]], s_bend(), [[0.0, -GROOVE_LEAD], [0.0, 0.0]]]
         )
     raise ValueError(f"unknown groove shape {shape!r}; known: {list(GROOVES)}")
 
 
-def s_bend(n: int) -> np.ndarray:
+def groove_bend(shape: str) -> np.ndarray | None:
+    """The points of ``groove_path`` between the groove's mouth and its corner (the curved
+    groove's S bend, which its walls and a demonstrator's slide follow); None for a groove
+    whose first leg is straight."""
+    return s_bend() if shape == "curved" else None
+
+
+def s_bend(n: int = 61) -> np.ndarray:
     """(n, 2) points of the curved groove's S bend: a smoothstep, level at both ends."""
     x0, x1, rise = S_BEND
     u = np.linspace(0.0, 1.0, n)
@@ -271,7 +278,7 @@ def peg_scene(shape: str, clearance: float, board_xy=(0.0, 0.0), friction: float
         mouth, corner = path[0], path[-2]
         legs = [(mouth, (x0, mouth[1])), ((x1, corner[1]), corner), (corner, path[-1])]
         bend = [(x0, x1, -GROOVE_LEAD - hw - 0.001, -GROOVE_LEAD + rise + hw + 0.001)]
-        walls = _bend_walls(path[1:-2], hw, thickness=rise + 0.002, z0=z_floor)
+        walls = _bend_walls(groove_bend(shape), hw, thickness=rise + 0.002, z0=z_floor)
     else:
         legs, bend, walls = list(zip(path[:-1], path[1:], strict=True)), [], []
     groove = [

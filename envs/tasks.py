@@ -535,7 +535,8 @@ class PegTask(Task):
         # bend is traced in one motion.
         slides = [(path[-1], None)]
         if self.config.groove != "straight":
-            bend = path[1:-2] if self.config.groove == "curved" else None
+            bend = scenes.groove_bend(self.config.groove)
+            bend = None if bend is None else bend + self.board_xy
             slides = [
                 (path[-2] + np.array([END_PUSH, 0.0]), bend),
                 (path[-1] + np.array([0.0, END_PUSH]), None),
