@@ -210,7 +210,10 @@ def mode_detection(graph: ManipulationGraph, train, train_labels, held_out):
     hand up high before the reach and at the table after a reach whose thumb missed share
     skill and state, and mode discovery tells them apart. A kind no training exploration
     showed is expected in the first mode of its state's name (the state most of a mode's
-    training explorations probed) that lists its skill.
+    training explorations probed) that lists its skill. A kind whose training explorations
+    split evenly between modes is expected in the mode of the first of them (the curved
+    groove's peg resting in the hole's mouth at the papers' sizes, 1:1 between the hole top's
+    success and failure).
 
     Per mode:
 
