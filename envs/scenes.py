@@ -256,9 +256,14 @@ def check_clearance(clearance: float) -> None:
         )
 
 
+def hole_half_width(clearance: float) -> float:
+    """Half the width of the peg board's square hole (m) for a clearance."""
+    return PEG_RADIUS + clearance / 2
+
+
 def peg_scene(shape: str, clearance: float, board_xy=(0.0, 0.0), friction: float = 0.3) -> Scene:
     check_clearance(clearance)
-    half_hole = PEG_RADIUS + clearance / 2
+    half_hole = hole_half_width(clearance)
     hw = GROOVE_WIDTH / 2
     z_floor = BOARD_TOP - GROOVE_DEPTH
     hole: Rect = (-half_hole, half_hole, -half_hole, half_hole)

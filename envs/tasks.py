@@ -506,7 +506,7 @@ class PegTask(Task):
         self.board = sim.geoms_of("board")
         self.tip = sim.model.site("peg_tip").id
         self.board_xy = sim.data.body("board").xpos[:2].copy()  # the hole's axis
-        self.hole_half = scenes.PEG_RADIUS + self.config.clearance / 2  # the hole's half width
+        self.hole_half = scenes.hole_half_width(self.config.clearance)
         corner = scenes.corner_point(self.config.groove)
         self.corner = None if corner is None else corner + self.board_xy
         self.path = Polyline(scenes.groove_path(self.config.groove) + self.board_xy)
