@@ -321,6 +321,7 @@ def test_files_round_trip(tmp_path, manipulation):
     nx_graph = mg.to_networkx(graph)
     assert nx_graph.number_of_nodes() == 3 and nx_graph.number_of_edges() == 2
     assert nx_graph.graph["goal_skill"] == graph.goal_skill
+    assert graph.goal_skill == graph.skill_graph.replay_path()[-1] != 0
 
 
 def test_bad_files(tmp_path, manipulation):
@@ -341,6 +342,9 @@ def test_bad_files(tmp_path, manipulation):
     doc = json.loads(text)
     doc["data"]["skills"]["edges"][0]["to"] = 42
     cases["inconsistent"] = (json.dumps(doc), "missing skill")
+    doc = json.loads(text)
+    doc["data"]["goal_skill"] = 0  # a skill the replay plan passes, not where it ends
+    cases["goal off the plan"] = (json.dumps(doc), "not where the replay plan ends")
     doc = json.loads(text)
     del doc["data"]["goal_skill"]
     cases["malformed"] = (json.dumps(doc), "malformed")

@@ -119,8 +119,9 @@ class PlannedSkill:
 
 
 def replay_plan(graph: SkillGraph, max_len: int = 16) -> list[PlannedSkill]:
-    """The most probable path through the graph: from the likeliest start skill, each time the
-    likeliest next skill, until ending is likelier than going on or a skill would repeat."""
+    """The most probable path through the graph (``SkillGraph.replay_path``): from the likeliest
+    start skill, each time the likeliest next skill, until ending is likelier than going on or a
+    skill would repeat. Its last skill is the manipulation graph's ``goal_skill``."""
     nodes = graph.nodes
     missing = [n["id"] for n in nodes if n.get("target_pose") is None or not n.get("target_grip")]
     if missing:
@@ -128,16 +129,7 @@ def replay_plan(graph: SkillGraph, max_len: int = 16) -> list[PlannedSkill]:
             f"skills {missing} have no controller targets: build the graph with target_poses "
             "and target_grips (manigraph.skills.learn_skill_graph does)"
         )
-    path = [int(np.argmax(graph.start_probability))]
-    end = graph.end_probability
-    while len(path) < max_len:
-        nxt = graph.next_skills(path[-1])
-        if not nxt:
-            break
-        best, p = max(nxt, key=lambda e: (e[1], -e[0]))
-        if p <= end[path[-1]] or best in path:
-            break
-        path.append(best)
+    path = graph.replay_path(max_len)
     plan = []
     for s in path:
         n = nodes[s]

@@ -231,6 +231,12 @@ impl PySkillGraph {
     fn next_skills(&self, skill: usize) -> PyResult<Vec<(usize, f64)>> {
         guarded(|| self.inner.next_skills(skill))
     }
+    /// The skills a replay runs: the most probable path, taken greedily (its last skill is
+    /// the manipulation graph's goal).
+    #[pyo3(signature = (max_len=core::REPLAY_MAX_SKILLS))]
+    fn replay_path(&self, max_len: usize) -> Vec<usize> {
+        self.inner.replay_path(max_len)
+    }
     #[pyo3(signature = (seed=0, max_len=32))]
     fn sample_traversal(&self, seed: u64, max_len: usize) -> Vec<usize> {
         self.inner.sample_traversal(seed, max_len)

@@ -271,6 +271,16 @@ fn validate(doc: &Document) -> std::result::Result<(), String> {
             })?;
             check(m.goal_skill < n, || {
                 format!("goal skill {} is missing", m.goal_skill)
+            })?;
+            // Files written before the goal was the replay plan's end could name a skill the
+            // plan never reaches: no execution of them could ever be judged a success.
+            let plan_end = ManipulationGraph::goal_of(&m.skills);
+            check(m.goal_skill == plan_end, || {
+                format!(
+                    "goal skill {} is not where the replay plan ends (skill {plan_end}): the \
+                     file predates that rule; rebuild the graph (manigraph graph TASK)",
+                    m.goal_skill
+                )
             })
         }
     }

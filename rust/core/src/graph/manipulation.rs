@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 
 use super::modes::{MIN_CONFIDENCE, Mode, ModeDetector, ModeKind, ModeSet, Verdict};
-use super::skill::SkillGraph;
+use super::skill::{REPLAY_MAX_SKILLS, SkillGraph};
 
 /// The exploration detector's variance is at least this share of the window detector's
 /// (a third of its standard deviation).
@@ -21,7 +21,7 @@ pub struct ManipulationGraph {
     pub modes: Vec<Mode>,
     pub success_mode: Vec<Option<usize>>,
     pub failure_modes: Vec<Vec<usize>>,
-    /// The task's goal: the skill demonstrations most often end with.
+    /// The task's goal: the last skill of the replay plan ([`SkillGraph::replay_path`]).
     pub goal_skill: usize,
     /// The detector of the short windows an oracle judges online, while the robot moves.
     pub detector: ModeDetector,
@@ -68,13 +68,7 @@ impl ManipulationGraph {
                 ),
             ));
         }
-        let goal_skill = (0..skills.num_skills())
-            .max_by(|&a, &b| {
-                skills.end_probability[a]
-                    .total_cmp(&skills.end_probability[b])
-                    .then(b.cmp(&a))
-            })
-            .unwrap_or(0);
+        let goal_skill = Self::goal_of(&skills);
         Ok(Self {
             skills,
             modes: modes.modes,
@@ -84,6 +78,17 @@ impl ManipulationGraph {
             detector,
             exploration_detector,
         })
+    }
+
+    /// Where the replay plan ends: the skill an execution of the graph reaches last. (Not
+    /// the skill most demonstrations end with: two terminal skills can tie, and the one the
+    /// plan never runs would have no success mode, so no execution could succeed.)
+    pub fn goal_of(skills: &SkillGraph) -> usize {
+        skills
+            .replay_path(REPLAY_MAX_SKILLS)
+            .last()
+            .copied()
+            .unwrap_or(0)
     }
 
     /// Like [`Self::new`], with the online detector fitted on other rows than the modes were

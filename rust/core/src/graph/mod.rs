@@ -13,5 +13,6 @@ pub use modes::{
     NOVELTY_MARGIN, Verdict, discover_modes, min_novelty_threshold,
 };
 pub use skill::{
-    Pose, Segment, SkillEdge, SkillGraph, SkillGraphOptions, SkillNode, segments_from_changepoints,
+    Pose, REPLAY_MAX_SKILLS, Segment, SkillEdge, SkillGraph, SkillGraphOptions, SkillNode,
+    segments_from_changepoints,
 };

@@ -169,6 +169,9 @@ pub struct SkillGraph {
 /// reach, close and pinch end at one pose and differ only in the fingers' commands.
 pub const GRIP_WEIGHT: f64 = 5.0;
 
+/// The most skills a replay plan runs ([`SkillGraph::replay_path`]).
+pub const REPLAY_MAX_SKILLS: usize = 16;
+
 fn features(seg: &Segment, angle_weight: f64, grip_len: usize) -> Vec<f64> {
     let p = seg.final_pose;
     let mut f = vec![0.0; 9 + grip_len];
@@ -426,6 +429,32 @@ impl SkillGraph {
             .unwrap_or(0)
     }
 
+    /// The path a replay of the graph runs, the most probable one taken greedily: from the
+    /// likeliest start skill, each time the likeliest next skill (ties to the lower index),
+    /// until ending is likelier than going on, a skill would repeat, or `max_len` skills.
+    /// Its last skill is the task's goal ([`super::ManipulationGraph::goal_skill`]).
+    pub fn replay_path(&self, max_len: usize) -> Vec<usize> {
+        if self.nodes.is_empty() || max_len == 0 {
+            return Vec::new();
+        }
+        let mut path = vec![self.start_skill()];
+        while path.len() < max_len {
+            let at = *path.last().expect("non-empty");
+            let best = self.edges.iter().filter(|e| e.from == at).max_by(|a, b| {
+                a.probability
+                    .total_cmp(&b.probability)
+                    .then(b.to.cmp(&a.to))
+            });
+            match best {
+                Some(e) if e.probability > self.end_probability[at] && !path.contains(&e.to) => {
+                    path.push(e.to)
+                }
+                _ => break,
+            }
+        }
+        path
+    }
+
     /// A traversal sampled by edge probabilities from a sampled start, ending where a
     /// demonstration would end, or after `max_len` skills.
     pub fn sample_traversal(&self, seed: u64, max_len: usize) -> Vec<usize> {
@@ -544,6 +573,53 @@ mod tests {
         assert!(g.leads_to(a, b).unwrap() && g.leads_to(a, c).unwrap());
         assert!(!g.leads_to(c, a).unwrap() && !g.leads_to(a, a).unwrap());
         assert!(g.leads_to(a, 7).is_err());
+    }
+
+    #[test]
+    fn the_replay_runs_the_likeliest_branch_and_its_end_is_the_goal() {
+        // Every demonstration reaches and leaves `b`; four then end at `c`, six run on through
+        // `d` to `e`. Both `c` and `e` end every demonstration reaching them (end probability
+        // 1: a tie, which the lower index, `c`'s, once broke); the replay takes the likelier
+        // branch, so the goal is `e`, the skill the plan reaches.
+        let at = |x: f64, y: f64| [x, y, 0.2, 0.0, 0.0, 0.0];
+        let (a, b, c, d, e) = (
+            at(0.0, 0.0),
+            at(0.3, 0.0),
+            at(0.3, 0.3),
+            at(0.0, 0.3),
+            at(-0.3, 0.3),
+        );
+        let mut segments = Vec::new();
+        for demo in 0..10 {
+            let j = 1.0 + demo as f64 * 0.1;
+            let branch: &[Pose] = if demo < 4 { &[c] } else { &[d, e] };
+            for (i, p) in [a, b].iter().chain(branch).enumerate() {
+                segments.push(seg(demo, 10 * i, jitter(*p, j + i as f64)));
+            }
+        }
+        let g = SkillGraph::build(&segments, &SkillGraphOptions::default()).unwrap();
+        assert_eq!(g.num_skills(), 5);
+        let skill_at = |p: Pose| {
+            (0..5)
+                .min_by(|&i, &k| {
+                    let dist = |s: usize| {
+                        (g.nodes[s].goal_pose[0] - p[0]).hypot(g.nodes[s].goal_pose[1] - p[1])
+                    };
+                    dist(i).total_cmp(&dist(k))
+                })
+                .unwrap()
+        };
+        let path = g.replay_path(REPLAY_MAX_SKILLS);
+        assert_eq!(
+            path,
+            vec![skill_at(a), skill_at(b), skill_at(d), skill_at(e)]
+        );
+        assert!(skill_at(c) < skill_at(e));
+        assert_eq!(g.end_probability[skill_at(c)], 1.0);
+        assert_eq!(g.end_probability[skill_at(e)], 1.0);
+        assert_eq!(crate::graph::ManipulationGraph::goal_of(&g), skill_at(e));
+        assert_eq!(g.replay_path(2), path[..2].to_vec());
+        assert!(g.replay_path(0).is_empty());
     }
 
     #[test]
