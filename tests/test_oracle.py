@@ -1,5 +1,7 @@
 """The oracle (Rust core, batched) and the window features modes are learned from."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -155,6 +157,30 @@ def test_verify_pays_a_success_only_when_the_exploration_confirms_it(graph):
     out = oracle.confirm(0, frames_of(2.0, 60, rng))
     assert out["success"][0] and out["terminated"][0]
     assert out["terms"][0, REWARD_TERMS.index("success")] > 0
+
+
+DATA = Path(__file__).parent / "data"
+
+
+def test_a_probe_is_judged_among_the_modes_of_the_skill_it_showed():
+    """Recorded at the papers' sizes (``manigraph run unscrew``, seed 0, its graph in
+    ``data/``): a retried landing on the screw head, then the probe through the rest of the
+    plan, whose last twist loosened the screw. That skill's success mode pools the insert's
+    and the twists' ends (their downward force -1.0 to -2.9 N); on the world contact alone,
+    among all modes, the twist's end (-3.0 N) read as the landing's success (-2.7 N), another
+    skill's mode, and every probe was refused. Among the twist's own modes it is its success.
+    How they were recorded: ``data/README.md``."""
+    g = ManipulationGraph.load(DATA / "unscrew_full.graph.json")
+    rec = np.load(DATA / "unscrew_full_probe.npz")
+    landing, twist = 1, g.goal_skill
+    config = {"termination": "skill_success", "verify": True, "weights": {"failure": 0.0}}
+    oracle = Oracle(g, 1, config)
+    oracle.reset(0, landing)
+    assert oracle.step(rec["landing"][None].astype(float))["verify"][0]
+    assert oracle.pending_skill(0) == landing
+    out = oracle.confirm(0, rec["probe"].astype(float), shown=twist)
+    assert out["mode"][0] == g.success_mode(twist) != g.success_mode(landing)
+    assert out["success"][0] and out["terminated"][0] and out["skill"][0] == twist
 
 
 def test_a_success_can_be_confirmed_by_the_next_skill(graph):

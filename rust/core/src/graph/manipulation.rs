@@ -220,7 +220,9 @@ impl ManipulationGraph {
         Ok(self.outcome(skill, verdict))
     }
 
-    fn own_modes(&self, skill: usize) -> Result<Vec<usize>> {
+    /// The modes the graph knows for `skill`: its success mode and the failure modes its
+    /// explorations reached (empty: none; callers then read against all modes).
+    pub fn own_modes(&self, skill: usize) -> Result<Vec<usize>> {
         self.skills.check_skill(skill)?;
         // After a corrective retry the screwdriver sits anew in the hand: a twist that turned
         // the screw explored nearer a failure of the landing (one finger's electrodes, the

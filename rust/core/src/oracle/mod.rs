@@ -667,9 +667,14 @@ impl Oracle {
             ProbeDetector::Window => &self.graph.detector,
             ProbeDetector::Exploration => &self.graph.exploration_detector,
         };
+        // Among `shown`'s own modes, as the graph judges a skill's end (`judge_on`): a mode
+        // that pools several skills' ends (unscrewing's insert and twists) spreads over
+        // their forces, and on the world contact alone the last twist's end read as the
+        // landing's success (another skill's mode) at the papers' sizes: every probe refused.
+        let own = self.graph.own_modes(shown)?;
         let verdict = detector.classify_among_on_resolving(
             &x,
-            &[],
+            &own,
             &features::WORLD_CONTACT_FEATURES,
             self.config.min_confidence,
         )?;
