@@ -8,6 +8,7 @@ from numpy.typing import ArrayLike, NDArray
 
 __version__: str
 GRAPH_SCHEMA_VERSION: int
+REPLAY_MAX_SKILLS: int
 
 class ManigraphError(ValueError): ...
 class ShapeError(ManigraphError): ...

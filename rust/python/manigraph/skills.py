@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from manigraph._core import EmptyInputError, ShapeError, SkillGraph
+from manigraph._core import REPLAY_MAX_SKILLS, EmptyInputError, ShapeError, SkillGraph
 
 #: Frames after a segment's end event at which its controller targets are read (100 ms).
 TARGET_DELAY = 10
@@ -118,7 +118,7 @@ class PlannedSkill:
         }
 
 
-def replay_plan(graph: SkillGraph, max_len: int = 16) -> list[PlannedSkill]:
+def replay_plan(graph: SkillGraph, max_len: int = REPLAY_MAX_SKILLS) -> list[PlannedSkill]:
     """The most probable path through the graph (``SkillGraph.replay_path``): from the likeliest
     start skill, each time the likeliest next skill, until ending is likelier than going on or a
     skill would repeat. Its last skill is the manipulation graph's ``goal_skill``."""

@@ -686,5 +686,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(graph_file_kind, m)?)?;
     m.add_function(wrap_pyfunction!(segments_from_changepoints, m)?)?;
     m.add("GRAPH_SCHEMA_VERSION", core::SCHEMA_VERSION)?;
+    m.add("REPLAY_MAX_SKILLS", core::REPLAY_MAX_SKILLS)?;
     Ok(())
 }
