@@ -429,13 +429,15 @@ class GraphReplay:
         return result, watch
 
     def _new(self, run: SkillRun) -> bool:
-        """Whether none of ``run``'s skill's success modes is one a skill before it in the plan
-        ends in (one listed by the reach and the place too, the empty hand on the table, is
-        no proof of the skills between)."""
+        """Whether ``run``'s skill's success mode, the state it was seen to reach, is one no
+        skill before it in the plan ends in, succeeding or failing (the release's, the empty
+        hand on the table, is the reach's too: no proof of the skills between). The modes a
+        skill fails in do not count: until session 42 they did, and on mujoco 4.2.0's grasp
+        graph the lift, whose failure (the cylinder dropped, the hand empty) is a mode the
+        reach fails in too, was no proof of the pinch even seen holding the cylinder up."""
         before = {p.skill for p in self.plan[: [p.skill for p in self.plan].index(run.skill)]}
-        success = [m for m in self.graph.modes if m["kind"] == "success"]
-        own = [m for m in success if run.skill in m["skills"]]
-        return bool(own) and not any(before & set(m["skills"]) for m in own)
+        mode = self.graph.success_mode(run.skill)
+        return mode is not None and not before & set(self.graph.modes[mode]["skills"])
 
     def _explore_and_judge(self, episode, watch, ps, after_recovery) -> tuple[bool, bool]:
         """Explores after the skill and judges the exploration against its modes; returns
@@ -452,6 +454,13 @@ class GraphReplay:
         return self._act_on(
             watch, ps, judge_exploration(self.graph, ps.skill, x, after_recovery)[1]
         )
+
+    def _foreign(self, skill: int, mode: int) -> bool:
+        """Whether the online verdict ``mode`` (among all modes) is none of ``skill``'s own,
+        its success and its failure modes (a skill without any has none foreign)."""
+        success = self.graph.success_mode(skill)
+        own = ([] if success is None else [success]) + list(self.graph.failure_modes(skill))
+        return mode >= 0 and bool(own) and mode not in own
 
     def _judge(self, watch, ps, x, features, detector) -> tuple[bool, bool]:
         """Judges a skill's end by the mode features ``x`` (on ``features`` only, unless
@@ -514,14 +523,16 @@ class GraphReplay:
         novel = watch.mode < 0  # the window, full after the hold, matched no mode
         if stream is not None:
             return fired, novel
-        if after_recovery or novel:
+        if after_recovery or novel or self._foreign(ps.skill, watch.mode):
             # The last window judged on the held object's contact with the world, as the
             # probe and the exploration judge are (``exploration_features``): a grasp retried
             # from a displaced start holds the cylinder elsewhere in the hand, and the placed
             # cylinder's window read novel by the electrodes alone (13.8 and 17.7 sd on two
             # fingers; on the world contact within its envelope) after 3 of 10 recoveries
             # that ground truth had succeed. So too a window that matches no mode on all its
-            # features: after a pinch by the cylinder's edge the place read novel.
+            # features, or only another skill's: after a pinch by the cylinder's edge the
+            # place read novel (mujoco 4.0.1's graph), or, among all modes, as the pinch's
+            # edge hold (4.2.0's), though among the place's own modes it is no known one.
             from manigraph.pipeline.learn import MODE_WINDOW
 
             x = _mode_features(episode.oracle_frames(episode.frames - MODE_WINDOW))

@@ -312,6 +312,11 @@ def test_files_round_trip(tmp_path, manipulation):
     graph.skill_graph.save(sg_path)
     sg = mg.SkillGraph.load(sg_path)
     assert sg.nodes == graph.skill_graph.nodes
+    # Skill graphs are as schema 2 wrote them (schema 3 changed manipulation graphs only).
+    doc = json.loads(sg_path.read_text())
+    doc["schema_version"] = 2
+    sg_path.write_text(json.dumps(doc))
+    assert mg.SkillGraph.load(sg_path).nodes == graph.skill_graph.nodes
     det_path = tmp_path / "det.json"
     mg.ModeDetector.fit(feats, graph.labels).save(det_path)
     assert isinstance(mg.load_graph(det_path), mg.ModeDetector)
@@ -337,8 +342,14 @@ def test_bad_files(tmp_path, manipulation):
     doc = json.loads(text)
     doc["schema_version"] = 99
     cases["newer"] = (json.dumps(doc), "newer manigraph")
-    doc["schema_version"] = 1  # before mode envelopes and the exploration detector
+    doc["schema_version"] = 2  # before the skills' success envelopes
     cases["older"] = (json.dumps(doc), "learn the graph again")
+    doc = json.loads(text)
+    doc["data"]["success_envelopes"].pop()
+    cases["envelopes"] = (json.dumps(doc), "success envelopes for 3 skills")
+    doc = json.loads(text)
+    doc["data"]["success_envelopes"][graph.goal_skill]["limit"][0] = 0.0
+    cases["envelope limit"] = (json.dumps(doc), "not finite and positive")
     doc = json.loads(text)
     doc["data"]["skills"]["edges"][0]["to"] = 42
     cases["inconsistent"] = (json.dumps(doc), "missing skill")

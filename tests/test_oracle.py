@@ -10,6 +10,9 @@ from manigraph._core import (
     FEATURE_DIM,
     FRAME_DIM,
     REWARD_TERMS,
+    WORLD_CONTACT_FEATURES,
+    EmptyInputError,
+    InvalidParameterError,
     NonFiniteError,
     Oracle,
     window_features,
@@ -181,6 +184,48 @@ def test_a_probe_is_judged_among_the_modes_of_the_skill_it_showed():
     out = oracle.confirm(0, rec["probe"].astype(float), shown=twist)
     assert out["mode"][0] == g.success_mode(twist) != g.success_mode(landing)
     assert out["success"][0] and out["terminated"][0] and out["skill"][0] == twist
+
+
+def test_a_probe_beside_the_head_is_not_the_twists_success():
+    """Recorded on the same graph: a learned retry (session 41's policy) left the blade on
+    the block beside the screw head, 8.8 mm along and 3.3 mm across from its axis, and the
+    probe through the rest of the plan pressed there; the screw never turned. Its world
+    contact lies in the pooled success mode of the insert and the twists (the pooled height
+    spread is 10 mm, the free hand's), but 2 mm below where the last twist's own explorations
+    ended: outside that skill's success envelope, so novel, not a success."""
+    g = ManipulationGraph.load(DATA / "unscrew_full.graph.json")
+    rec = np.load(DATA / "unscrew_full_probe.npz")
+    block = np.load(DATA / "unscrew_full_block_probe.npz")
+    landing, twist = 1, g.goal_skill
+    assert int(block["shown"]) == twist
+    oracle = Oracle(g, 1, {"termination": "skill_success", "verify": True})
+    oracle.reset(0, landing)
+    assert oracle.step(rec["landing"][None].astype(float))["verify"][0]
+    out = oracle.confirm(0, block["probe"].astype(float), shown=twist)
+    assert not out["success"][0] and not out["terminated"][0]
+    assert out["novel"][0] and out["mode"][0] == -1
+    assert out["terms"][0, REWARD_TERMS.index("novel")] < 0
+    # The graph's own query: the block's world contact lies outside the twist's success
+    # envelope (the height), the loosened screw's inside; a skill with no success mode has
+    # no envelope to leave.
+    world = list(WORLD_CONTACT_FEATURES)
+    on_block = window_features(block["probe"].astype(float), 20, 10).mean(axis=0)
+    loosened = window_features(rec["probe"].astype(float), 20, 10).mean(axis=0)
+    assert not g.within_success_envelope(twist, on_block, world)
+    assert g.within_success_envelope(twist, on_block, world[:4]), "the wrench alone agrees"
+    assert g.within_success_envelope(twist, loosened, world)
+    no_success = next(s for s in range(g.skill_graph.num_skills) if g.success_mode(s) is None)
+    assert g.within_success_envelope(no_success, on_block)
+    with pytest.raises(ShapeError):
+        g.within_success_envelope(twist, on_block[:5])
+    with pytest.raises(NonFiniteError):
+        g.within_success_envelope(twist, np.full_like(on_block, np.nan))
+    with pytest.raises(InvalidParameterError, match="unknown skill"):
+        g.within_success_envelope(99, on_block)
+    with pytest.raises(InvalidParameterError, match="mode features"):
+        g.within_success_envelope(twist, on_block, [11])
+    with pytest.raises(EmptyInputError):
+        g.within_success_envelope(twist, on_block, [])
 
 
 def test_a_success_can_be_confirmed_by_the_next_skill(graph):

@@ -571,6 +571,25 @@ impl PyManipulationGraph {
         })?;
         Ok((o.success, o.failure, o.verdict.into()))
     }
+    /// Whether mode features ``x`` lie where ``skill``'s own explorations of its success mode
+    /// did (its success envelope), on ``features`` only (default: all); True for a skill
+    /// without a success mode. An oracle confirms a probe of ``skill`` only inside it, on
+    /// ``WORLD_CONTACT_FEATURES``.
+    #[pyo3(signature = (skill, x, features=None))]
+    fn within_success_envelope(
+        &self,
+        py: Python<'_>,
+        skill: usize,
+        x: &Bound<'_, PyAny>,
+        features: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<bool> {
+        let x = vector(py, "x", x)?;
+        let subset = match features {
+            Some(f) => indices(py, "features", f)?,
+            None => (0..self.inner.detector.dim).collect(),
+        };
+        guarded(|| self.inner.within_success_envelope(skill, &x, &subset))
+    }
     fn to_dot(&self) -> String {
         self.inner.to_dot()
     }

@@ -1,7 +1,7 @@
 //! The graph file format: versioned JSON, validated on load, written atomically.
 //!
 //! ```json
-//! {"format": "manigraph", "schema_version": 2, "task": "grasp",
+//! {"format": "manigraph", "schema_version": 3, "task": "grasp",
 //!  "kind": "manipulation_graph", "data": { ... }}
 //! ```
 //! `kind` is `skill_graph`, `manipulation_graph` or `mode_detector`; `data` holds the object
@@ -22,8 +22,18 @@ use super::skill::SkillGraph;
 
 pub const FORMAT: &str = "manigraph";
 /// 2: mode models carry per-feature envelopes (`feature_limits`); manipulation graphs an
-/// `exploration_detector` besides the online one.
-pub const SCHEMA_VERSION: u32 = 2;
+/// `exploration_detector` besides the online one. 3: manipulation graphs carry per skill
+/// the envelope of its own success (`success_envelopes`).
+pub const SCHEMA_VERSION: u32 = 3;
+
+/// The oldest schema this version reads a document of `kind` from: skill graphs and mode
+/// detectors are as schema 2 wrote them.
+fn oldest_readable(kind: Option<&str>) -> u64 {
+    match kind {
+        Some("skill_graph" | "mode_detector") => 2,
+        _ => SCHEMA_VERSION as u64,
+    }
+}
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", content = "data", rename_all = "snake_case")]
@@ -92,8 +102,9 @@ pub fn from_json(text: &str, origin: &Path) -> Result<(String, Document)> {
             format!("not a manigraph file (format is {format:?}, expected \"{FORMAT}\")"),
         ));
     }
+    let oldest = oldest_readable(value.get("kind").and_then(|v| v.as_str()));
     match value.get("schema_version").and_then(|v| v.as_u64()) {
-        Some(v) if v == SCHEMA_VERSION as u64 => {}
+        Some(v) if (oldest..=SCHEMA_VERSION as u64).contains(&v) => {}
         Some(v) if v > SCHEMA_VERSION as u64 => {
             return Err(file_error(
                 origin,
@@ -107,7 +118,7 @@ pub fn from_json(text: &str, origin: &Path) -> Result<(String, Document)> {
             return Err(file_error(
                 origin,
                 format!(
-                    "schema {v} is older than any this manigraph reads ({SCHEMA_VERSION}): \
+                    "schema {v} is older than any this manigraph reads for it ({oldest}): \
                      learn the graph again (`manigraph graph TASK`)"
                 ),
             ));
@@ -269,6 +280,33 @@ fn validate(doc: &Document) -> std::result::Result<(), String> {
             check(m.failure_modes.iter().flatten().all(|&s| s < k), || {
                 "a failure mode is missing".into()
             })?;
+            check(m.success_envelopes.len() == n, || {
+                format!(
+                    "{} success envelopes for {n} skills",
+                    m.success_envelopes.len()
+                )
+            })?;
+            for (s, e) in m.success_envelopes.iter().enumerate() {
+                let Some(e) = e else { continue };
+                check(m.success_mode[s].is_some(), || {
+                    format!("skill {s} has a success envelope but no success mode")
+                })?;
+                check(
+                    e.mean.len() == m.detector.dim && e.limit.len() == m.detector.dim,
+                    || {
+                        format!(
+                            "skill {s}'s success envelope has {} features, the detector {}",
+                            e.mean.len(),
+                            m.detector.dim
+                        )
+                    },
+                )?;
+                check(
+                    e.mean.iter().all(|v| v.is_finite())
+                        && e.limit.iter().all(|v| v.is_finite() && *v > 0.0),
+                    || format!("skill {s}'s success envelope is not finite and positive"),
+                )?;
+            }
             check(m.goal_skill < n, || {
                 format!("goal skill {} is missing", m.goal_skill)
             })?;
@@ -320,11 +358,10 @@ mod tests {
         );
         let err = from_json(&newer, Path::new("mem")).unwrap_err();
         assert!(err.to_string().contains("newer manigraph"), "{err}");
-        let older = text.replace(
-            &ours,
-            &format!("\"schema_version\": {}", SCHEMA_VERSION - 1),
-        );
-        let err = from_json(&older, Path::new("mem")).unwrap_err();
+        let older = |v: u32| text.replace(&ours, &format!("\"schema_version\": {v}"));
+        // Skill graphs are as schema 2 wrote them; schema 1 is refused.
+        assert_eq!(from_json(&older(2), Path::new("mem")).unwrap().1, doc);
+        let err = from_json(&older(1), Path::new("mem")).unwrap_err();
         assert!(err.to_string().contains("learn the graph again"), "{err}");
         let truncated = &text[..text.len() / 3];
         assert!(matches!(

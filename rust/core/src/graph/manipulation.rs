@@ -8,8 +8,11 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 
-use super::modes::{MIN_CONFIDENCE, Mode, ModeDetector, ModeKind, ModeSet, Verdict};
+use super::modes::{
+    MIN_CONFIDENCE, Mode, ModeDetector, ModeKind, ModeSet, Verdict, variance_floor,
+};
 use super::skill::{REPLAY_MAX_SKILLS, SkillGraph};
+use super::success_envelope::SuccessEnvelope;
 
 /// The exploration detector's variance is at least this share of the window detector's
 /// (a third of its standard deviation).
@@ -30,6 +33,9 @@ pub struct ManipulationGraph {
     /// confirmations. An exploration's mean spreads far less than a window, so this one is the
     /// stricter judge of the two.
     pub exploration_detector: ModeDetector,
+    /// Per skill with a success mode, where its own explorations lay in it (the window
+    /// detector's rows): what an oracle's probe of that skill must show to be confirmed.
+    pub success_envelopes: Vec<Option<SuccessEnvelope>>,
 }
 
 /// How one end-of-skill signal reads against the graph.
@@ -48,7 +54,8 @@ impl ManipulationGraph {
     /// Both detectors are fitted on these signals.
     pub fn new(skills: SkillGraph, modes: ModeSet, features: &[f64], dim: usize) -> Result<Self> {
         let detector = ModeDetector::fit(features, dim, &modes.labels)?;
-        Self::assemble(skills, modes, detector.clone(), detector)
+        let envelopes = success_envelopes(&modes, features, dim, &modes.labels, &modes.skills);
+        Self::assemble(skills, modes, detector.clone(), detector, envelopes)
     }
 
     fn assemble(
@@ -56,6 +63,7 @@ impl ManipulationGraph {
         modes: ModeSet,
         detector: ModeDetector,
         exploration_detector: ModeDetector,
+        success_envelopes: Vec<Option<SuccessEnvelope>>,
     ) -> Result<Self> {
         if modes.success_mode.len() != skills.num_skills() {
             return Err(Error::invalid(
@@ -77,6 +85,7 @@ impl ManipulationGraph {
             goal_skill,
             detector,
             exploration_detector,
+            success_envelopes,
         })
     }
 
@@ -113,6 +122,8 @@ impl ManipulationGraph {
         }
         let labels: Vec<usize> = detector_rows.iter().map(|&e| modes.labels[e]).collect();
         let detector = ModeDetector::fit(detector_features, dim, &labels)?;
+        let row_skills: Vec<usize> = detector_rows.iter().map(|&e| modes.skills[e]).collect();
+        let envelopes = success_envelopes(&modes, detector_features, dim, &labels, &row_skills);
         // Explorations of one mode in simulation agree more closely than executions on a
         // robot (or under a recovery policy's own grip and force) do: their spread is floored
         // at a share of the windows'.
@@ -121,7 +132,36 @@ impl ManipulationGraph {
             .collect();
         let exploration_detector =
             ModeDetector::fit_with_floor(features, dim, &modes.labels, Some(&floor))?;
-        Self::assemble(skills, modes, detector, exploration_detector)
+        Self::assemble(skills, modes, detector, exploration_detector, envelopes)
+    }
+
+    /// Whether the mode features `x` lie, on the features `subset`, where `skill`'s own
+    /// explorations of its success mode did ([`SuccessEnvelope`]); true for a skill without
+    /// a success mode.
+    pub fn within_success_envelope(
+        &self,
+        skill: usize,
+        x: &[f64],
+        subset: &[usize],
+    ) -> Result<bool> {
+        self.skills.check_skill(skill)?;
+        self.detector.check_signal(x)?;
+        if subset.is_empty() {
+            return Err(Error::Empty {
+                name: "features".into(),
+                what: "the features to test".into(),
+            });
+        }
+        if let Some(&j) = subset.iter().find(|&&j| j >= self.detector.dim) {
+            return Err(Error::invalid(
+                "features",
+                j,
+                format!("not one of the {} mode features", self.detector.dim),
+            ));
+        }
+        Ok(self.success_envelopes[skill]
+            .as_ref()
+            .is_none_or(|e| e.contains_on(x, subset)))
     }
 
     fn check_mode(&self, mode: usize) -> Result<()> {
@@ -290,4 +330,32 @@ impl ManipulationGraph {
         }
         out + "}\n"
     }
+}
+
+/// Per skill with a success mode, the envelope of the `rows` (row-major, `dim` columns; row
+/// `i` of mode `labels[i]`, explored after skill `skills[i]`) in which that skill ended in its
+/// success mode; the floor is the detector's, from all the rows.
+fn success_envelopes(
+    modes: &ModeSet,
+    rows: &[f64],
+    dim: usize,
+    labels: &[usize],
+    skills: &[usize],
+) -> Vec<Option<SuccessEnvelope>> {
+    let floor = variance_floor(rows, dim);
+    modes
+        .success_mode
+        .iter()
+        .enumerate()
+        .map(|(skill, mode)| {
+            let mode = (*mode)?;
+            let own: Vec<&[f64]> = rows
+                .chunks_exact(dim)
+                .zip(labels.iter().zip(skills))
+                .filter(|(_, (l, s))| **l == mode && **s == skill)
+                .map(|(r, _)| r)
+                .collect();
+            (!own.is_empty()).then(|| SuccessEnvelope::fit(&own, &floor))
+        })
+        .collect()
 }

@@ -5,6 +5,7 @@ mod document;
 mod manipulation;
 mod modes;
 mod skill;
+mod success_envelope;
 
 pub use document::{Document, FORMAT, SCHEMA_VERSION, load, save};
 pub use manipulation::{ManipulationGraph, Outcome};
@@ -16,3 +17,4 @@ pub use skill::{
     Pose, REPLAY_MAX_SKILLS, Segment, SkillEdge, SkillGraph, SkillGraphOptions, SkillNode,
     segments_from_changepoints,
 };
+pub use success_envelope::SuccessEnvelope;

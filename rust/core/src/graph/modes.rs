@@ -38,6 +38,8 @@ pub struct ModeSet {
     pub modes: Vec<Mode>,
     /// Per exploration, its mode.
     pub labels: Vec<usize>,
+    /// Per exploration, the skill it explored after.
+    pub skills: Vec<usize>,
     /// Per skill, the mode holding most of its nominal explorations.
     pub success_mode: Vec<Option<usize>>,
     /// Per skill, the other modes its explorations reached.
@@ -453,6 +455,7 @@ pub fn discover_modes(
     Ok(ModeSet {
         modes,
         labels,
+        skills: explorations.iter().map(|e| e.skill).collect(),
         success_mode,
         failure_modes,
         eigenvalues,
@@ -533,6 +536,17 @@ pub const ENVELOPE_MARGIN: f64 = 2.0;
 /// Standard deviations (of the pooled variance) any mode's envelope allows at least.
 pub const MIN_FEATURE_LIMIT: f64 = 3.0;
 
+/// Per feature, the least variance a model of some of `features` (row-major, `dim` columns)
+/// gets: `VARIANCE_FLOOR` of that feature's variance over all of them, so signals that agree
+/// exactly on a feature do not make a model infinitely strict.
+pub(crate) fn variance_floor(features: &[f64], dim: usize) -> Vec<f64> {
+    column_moments(features, dim)
+        .1
+        .iter()
+        .map(|v| VARIANCE_FLOOR * v + 1e-12)
+        .collect()
+}
+
 impl ModeDetector {
     /// Fits on labelled exploration features (row-major `n x dim`).
     pub fn fit(features: &[f64], dim: usize, labels: &[usize]) -> Result<Self> {
@@ -558,13 +572,7 @@ impl ModeDetector {
             ));
         }
         let k = labels.iter().max().map_or(0, |m| m + 1);
-        // Variance floor: a fraction of each feature's overall variance, so a mode whose
-        // training signals agree exactly on a feature does not become infinitely strict.
-        let floor: Vec<f64> = column_moments(features, dim)
-            .1
-            .iter()
-            .map(|v| VARIANCE_FLOOR * v + 1e-12)
-            .collect();
+        let floor = variance_floor(features, dim);
         let mut models = Vec::new();
         for mode in 0..k {
             let rows: Vec<&[f64]> = features
@@ -759,7 +767,7 @@ impl ModeDetector {
         self.classify_among(x, &candidates)
     }
 
-    fn check_signal(&self, x: &[f64]) -> Result<()> {
+    pub(crate) fn check_signal(&self, x: &[f64]) -> Result<()> {
         if x.len() != self.dim {
             return Err(Error::shape(
                 "x",

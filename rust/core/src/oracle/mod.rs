@@ -672,12 +672,25 @@ impl Oracle {
         // their forces, and on the world contact alone the last twist's end read as the
         // landing's success (another skill's mode) at the papers' sizes: every probe refused.
         let own = self.graph.own_modes(shown)?;
-        let verdict = detector.classify_among_on_resolving(
+        let mut verdict = detector.classify_among_on_resolving(
             &x,
             &own,
             &features::WORLD_CONTACT_FEATURES,
             self.config.min_confidence,
         )?;
+        // The success mode, but not where `shown`'s own explorations ended in it: the pooled
+        // mode also spans other skills' ends (a blade pressed on the block beside the head,
+        // 2 mm below where every twist ended, read as the last twist's success). No known
+        // state, then: novel.
+        if verdict.mode.is_some()
+            && verdict.mode == self.graph.success_mode[shown]
+            && !self
+                .graph
+                .within_success_envelope(shown, &x, &features::WORLD_CONTACT_FEATURES)?
+        {
+            verdict.mode = None;
+            verdict.novel = true;
+        }
         let w = self.config.weights;
         let mut terms = RewardTerms::default();
         let (mut success, mut failure, mut terminated) = (false, false, false);
@@ -747,7 +760,8 @@ mod tests {
     use super::features::{ELECTRODES_PER_FINGER, FINGERS, FT_DIM, window_features};
     use super::*;
     use crate::graph::{
-        Exploration, ModeOptions, Segment, SkillGraph, SkillGraphOptions, discover_modes,
+        Exploration, Mode, ModeKind, ModeOptions, ModeSet, Segment, SkillGraph, SkillGraphOptions,
+        discover_modes,
     };
     use crate::rng::SplitMix64;
 
@@ -1208,6 +1222,104 @@ mod tests {
             assert_eq!(j.success, confirmed);
             assert_eq!(j.terminated, confirmed);
             assert_eq!(j.failure, !confirmed, "the edge hold is a known failure");
+        }
+    }
+
+    #[test]
+    fn a_pooled_success_mode_is_held_to_where_each_skill_ended_in_it() {
+        // Two skills end in one mode (pressing, Fz -2 N), skill 0 at 50 mm, skill 1 at
+        // 52 mm, each within 0.1 mm; the free hand's height spreads over 20 mm, and the
+        // pooled variance with it (unscrewing's insert and twists in one mode, the blade on
+        // the block beside the head 2 mm lower than any twist ended).
+        let skills = graph().skills;
+        let mut features = Vec::new();
+        let (mut labels, mut of_skill) = (Vec::new(), Vec::new());
+        for i in 0..20 {
+            let t = i as f64 / 19.0;
+            features.extend_from_slice(&[0.05 * (t - 0.5), 0.05 + 0.02 * t]);
+            labels.push(0);
+            of_skill.push(i % 2);
+        }
+        for (skill, height) in [(0, 0.050), (1, 0.052)] {
+            for i in 0..10 {
+                let d = 1e-5 * (i as f64 - 4.5);
+                features.extend_from_slice(&[-2.0 + 10.0 * d, height + d]);
+                labels.push(1);
+                of_skill.push(skill);
+            }
+        }
+        let mode = |id, kind, support| Mode {
+            id,
+            kind,
+            skills: vec![0, 1],
+            support,
+        };
+        let modes = ModeSet {
+            modes: vec![
+                mode(0, ModeKind::Failure, 20),
+                mode(1, ModeKind::Success, 20),
+            ],
+            labels,
+            skills: of_skill,
+            success_mode: vec![Some(1), Some(1)],
+            failure_modes: vec![vec![0], vec![0]],
+            eigenvalues: vec![0.0, 0.5],
+        };
+        let g = ManipulationGraph::new(skills, modes, &features, 2).unwrap();
+        let both = [0, 1];
+        // Skill 1's end, read after skill 0: the pooled mode takes it (its envelope, three
+        // pooled sd, is far wider than the 2 mm between the skills), skill 0's own does not.
+        let at_52 = [-2.0, 0.052];
+        let verdict = g
+            .exploration_detector
+            .classify_among(&at_52, &[0, 1])
+            .unwrap();
+        assert_eq!(verdict.mode, Some(1), "{verdict:?}");
+        assert!(!g.within_success_envelope(0, &at_52, &both).unwrap());
+        assert!(g.within_success_envelope(1, &at_52, &both).unwrap());
+        assert!(
+            g.within_success_envelope(0, &[-2.0, 0.0501], &both)
+                .unwrap()
+        );
+        // On the force alone both skills' ends agree.
+        assert!(g.within_success_envelope(0, &at_52, &[0]).unwrap());
+        assert!(matches!(
+            g.within_success_envelope(0, &at_52, &[2]),
+            Err(Error::InvalidParameter { .. })
+        ));
+        assert!(matches!(
+            g.within_success_envelope(2, &at_52, &both),
+            Err(Error::InvalidParameter { .. })
+        ));
+        assert!(matches!(
+            g.within_success_envelope(0, &[-2.0], &both),
+            Err(Error::Shape { .. })
+        ));
+    }
+
+    #[test]
+    fn a_probe_outside_the_shown_skills_own_success_is_novel_not_confirmed() {
+        let config = OracleConfig {
+            termination: Termination::SkillSuccess,
+            verify: true,
+            ..OracleConfig::default()
+        };
+        let height = FEATURE_DIM - 1;
+        for (shift, confirmed) in [(0.0, true), (3.0, false)] {
+            let mut g = graph();
+            let press = g.goal_skill;
+            // The press's own explorations ended `shift` envelope widths higher than this
+            // probe presses; the pooled detector still reads the probe as the press's success.
+            let envelope = g.success_envelopes[press].as_mut().unwrap();
+            envelope.mean[height] += shift * envelope.limit[height];
+            let mut o = oracle_at(g, config, press);
+            let mut rng = SplitMix64::new(19);
+            assert!(step_until_verify(&mut o, 2.0, &mut rng));
+            let j = o.confirm(0, &batch(&[2.0], 40, &mut rng), None).unwrap();
+            assert_eq!((j.success, j.terminated), (confirmed, confirmed));
+            assert!(!j.failure, "no known failure either");
+            assert_eq!(j.novel, !confirmed);
+            assert_eq!(j.terms.novel < 0.0, !confirmed);
         }
     }
 }
