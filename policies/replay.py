@@ -429,15 +429,24 @@ class GraphReplay:
         return result, watch
 
     def _new(self, run: SkillRun) -> bool:
-        """Whether ``run``'s skill's success mode, the state it was seen to reach, is one no
-        skill before it in the plan ends in, succeeding or failing (the release's, the empty
-        hand on the table, is the reach's too: no proof of the skills between). The modes a
-        skill fails in do not count: until session 42 they did, and on mujoco 4.2.0's grasp
-        graph the lift, whose failure (the cylinder dropped, the hand empty) is a mode the
-        reach fails in too, was no proof of the pinch even seen holding the cylinder up."""
+        """Whether ``run``'s skill, seen in its success mode, shows a state only the skills
+        before it in the plan lead to: no skill before it ends in that mode, succeeding or
+        failing (the release's, the empty hand on the table, is the reach's too), and the
+        skill cannot fail into a state a skill before it succeeds in (the place, failing into
+        the reach's empty hand on the table, may come round to the cylinder standing in the
+        fingers without a lift: a random pinch retry that failed, the lift failed, then the
+        place was seen to succeed, and the task failed). Until session 42 all the success
+        modes a skill's explorations reached counted, its failures too: on mujoco 4.2.0's
+        grasp graph the lift, failing into the empty hand above the table that a reach fails
+        in too, proved nothing even seen holding the cylinder up."""
         before = {p.skill for p in self.plan[: [p.skill for p in self.plan].index(run.skill)]}
         mode = self.graph.success_mode(run.skill)
-        return mode is not None and not before & set(self.graph.modes[mode]["skills"])
+        earlier_successes = {self.graph.success_mode(s) for s in before}
+        return (
+            mode is not None
+            and not before & set(self.graph.modes[mode]["skills"])
+            and not earlier_successes & set(self.graph.failure_modes(run.skill))
+        )
 
     def _explore_and_judge(self, episode, watch, ps, after_recovery) -> tuple[bool, bool]:
         """Explores after the skill and judges the exploration against its modes; returns

@@ -312,12 +312,13 @@ def test_a_confirmed_unscrew_retry_has_run_the_rest_of_the_plan():
 
 def test_a_skill_supersedes_earlier_verdicts_only_in_a_state_of_progress():
     """A skill seen to succeed, or a confirmed recovery, in a success mode that no earlier
-    skill ends in (the lift's: the cylinder up in the hand; the place's: the cylinder set down
-    in the fingers) shows that the skills before it did their part, whatever modes it fails
-    in (the lift's dropped cylinder, the hand empty, is also how a reach fails); a skill
-    whose success mode an earlier one ends in too (the empty hand on the table: the reach's
-    and the release's; the hand empty above it: a failed reach's and the retreat's) shows
-    nothing of them."""
+    skill ends in (the lift's: the cylinder up in the hand) shows that the skills before it
+    did their part, though its failure (the cylinder dropped, the hand empty above the table)
+    is also how a reach fails; a skill whose success mode an earlier one ends in too (the
+    empty hand on the table: the reach's and the release's; the hand empty above it: a failed
+    reach's and the retreat's), or that fails into an earlier skill's success (the place,
+    into the reach's empty hand on the table: the cylinder standing in the fingers is
+    reached again without a lift), shows nothing of them."""
     from manigraph.envs.oracle_env import load_task_graph
     from manigraph.envs.tasks import TaskConfig
     from manigraph.skills import replay_plan
@@ -334,10 +335,11 @@ def test_a_skill_supersedes_earlier_verdicts_only_in_a_state_of_progress():
 
     assert graph.success_mode(lift) not in graph.failure_modes(reach)
     assert any(m in graph.failure_modes(reach) for m in graph.failure_modes(lift))
+    assert graph.success_mode(reach) in graph.failure_modes(place)
     for recovered in (True, False):
-        for skill in (pinch, lift, place):
+        for skill in (pinch, lift):
             assert replayer._new(run(skill, recovered)), skill
-        for skill in (release, retreat):
+        for skill in (place, release, retreat):
             assert not replayer._new(run(skill, recovered)), skill
 
 
