@@ -54,7 +54,13 @@ impl ManipulationGraph {
     /// Both detectors are fitted on these signals.
     pub fn new(skills: SkillGraph, modes: ModeSet, features: &[f64], dim: usize) -> Result<Self> {
         let detector = ModeDetector::fit(features, dim, &modes.labels)?;
-        let envelopes = success_envelopes(&modes, features, dim, &modes.labels, &modes.skills);
+        let envelopes = success_envelopes(
+            &modes.success_mode,
+            features,
+            dim,
+            &modes.labels,
+            &modes.skills,
+        );
         Self::assemble(skills, modes, detector.clone(), detector, envelopes)
     }
 
@@ -123,7 +129,13 @@ impl ManipulationGraph {
         let labels: Vec<usize> = detector_rows.iter().map(|&e| modes.labels[e]).collect();
         let detector = ModeDetector::fit(detector_features, dim, &labels)?;
         let row_skills: Vec<usize> = detector_rows.iter().map(|&e| modes.skills[e]).collect();
-        let envelopes = success_envelopes(&modes, detector_features, dim, &labels, &row_skills);
+        let envelopes = success_envelopes(
+            &modes.success_mode,
+            detector_features,
+            dim,
+            &labels,
+            &row_skills,
+        );
         // Explorations of one mode in simulation agree more closely than executions on a
         // robot (or under a recovery policy's own grip and force) do: their spread is floored
         // at a share of the windows'.
@@ -146,19 +158,7 @@ impl ManipulationGraph {
     ) -> Result<bool> {
         self.skills.check_skill(skill)?;
         self.detector.check_signal(x)?;
-        if subset.is_empty() {
-            return Err(Error::Empty {
-                name: "features".into(),
-                what: "the features to test".into(),
-            });
-        }
-        if let Some(&j) = subset.iter().find(|&&j| j >= self.detector.dim) {
-            return Err(Error::invalid(
-                "features",
-                j,
-                format!("not one of the {} mode features", self.detector.dim),
-            ));
-        }
+        self.detector.check_subset(subset)?;
         Ok(self.success_envelopes[skill]
             .as_ref()
             .is_none_or(|e| e.contains_on(x, subset)))
@@ -332,19 +332,18 @@ impl ManipulationGraph {
     }
 }
 
-/// Per skill with a success mode, the envelope of the `rows` (row-major, `dim` columns; row
+/// Per skill with a success mode (`success_mode`), the envelope of the `rows` (row-major, `dim` columns; row
 /// `i` of mode `labels[i]`, explored after skill `skills[i]`) in which that skill ended in its
 /// success mode; the floor is the detector's, from all the rows.
 fn success_envelopes(
-    modes: &ModeSet,
+    success_mode: &[Option<usize>],
     rows: &[f64],
     dim: usize,
     labels: &[usize],
     skills: &[usize],
 ) -> Vec<Option<SuccessEnvelope>> {
     let floor = variance_floor(rows, dim);
-    modes
-        .success_mode
+    success_mode
         .iter()
         .enumerate()
         .map(|(skill, mode)| {

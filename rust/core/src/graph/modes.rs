@@ -703,24 +703,8 @@ impl ModeDetector {
         subset: &[usize],
     ) -> Result<(Verdict, Vec<f64>)> {
         self.check_signal(x)?;
-        if subset.is_empty() {
-            // On no features every mode is at distance 0: the first would always be named.
-            return Err(Error::Empty {
-                name: "features".into(),
-                what: "the features to classify on".into(),
-            });
-        }
-        if let Some(&j) = subset.iter().find(|&&j| j >= self.dim) {
-            return Err(Error::invalid(
-                "features",
-                j,
-                format!(
-                    "not one of the {} mode features (0 to {})",
-                    self.dim,
-                    self.dim - 1
-                ),
-            ));
-        }
+        // On no features every mode is at distance 0: the first would always be named.
+        self.check_subset(subset)?;
         let (d, log_lik) = self.scores_among(x, modes, subset.iter().copied())?;
         let verdict = self.verdict(&d, &log_lik, |m| {
             subset
@@ -765,6 +749,28 @@ impl ModeDetector {
             candidates.push(self.models[k].mode);
         }
         self.classify_among(x, &candidates)
+    }
+
+    /// `subset` names some of the `dim` mode features, at least one.
+    pub(crate) fn check_subset(&self, subset: &[usize]) -> Result<()> {
+        if subset.is_empty() {
+            return Err(Error::Empty {
+                name: "features".into(),
+                what: "the features to read".into(),
+            });
+        }
+        if let Some(&j) = subset.iter().find(|&&j| j >= self.dim) {
+            return Err(Error::invalid(
+                "features",
+                j,
+                format!(
+                    "not one of the {} mode features (0 to {})",
+                    self.dim,
+                    self.dim - 1
+                ),
+            ));
+        }
+        Ok(())
     }
 
     pub(crate) fn check_signal(&self, x: &[f64]) -> Result<()> {

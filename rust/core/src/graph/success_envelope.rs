@@ -44,10 +44,6 @@ impl SuccessEnvelope {
         Self { mean, limit }
     }
 
-    pub fn dim(&self) -> usize {
-        self.mean.len()
-    }
-
     /// The largest `|x - mean| / limit` over the features `subset` (`x` has `dim` values, the
     /// subset's indices are below it: the caller checks): above 1, `x` lies outside.
     pub fn excess_on(&self, x: &[f64], subset: &[usize]) -> f64 {
