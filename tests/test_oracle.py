@@ -214,6 +214,10 @@ def test_a_probe_beside_the_head_is_not_the_twists_success():
     assert not g.within_success_envelope(twist, on_block, world)
     assert g.within_success_envelope(twist, on_block, world[:4]), "the wrench alone agrees"
     assert g.within_success_envelope(twist, loosened, world)
+    # The replay's judge of the twist's end after a recovery holds it there too.
+    success, failure, verdict = g.judge(twist, on_block, world)
+    assert not success and not failure and verdict.novel and verdict.mode is None
+    assert g.judge(twist, loosened, world)[0]
     no_success = next(s for s in range(g.skill_graph.num_skills) if g.success_mode(s) is None)
     assert g.within_success_envelope(no_success, on_block)
     with pytest.raises(ShapeError):

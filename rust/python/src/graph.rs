@@ -544,8 +544,9 @@ impl PyManipulationGraph {
     /// against the skill's own modes (its success and failure modes): returns (success,
     /// failure, verdict). ``features`` (indices into the mode features, e.g.
     /// ``WORLD_CONTACT_FEATURES``) judges on those (where they leave the skill's modes open,
-    /// posterior below 0.6, on all features among the modes they leave).
-    /// ``detector``: ``"exploration"`` (an
+    /// posterior below 0.6, on all features among the modes they leave); by the exploration
+    /// detector a reading of the skill's success mode outside its success envelope on them
+    /// is novel (as an oracle's probe is). ``detector``: ``"exploration"`` (an
     /// exploration's mean window) or ``"window"`` (one online window, as the oracle reads it;
     /// with ``features`` only).
     #[pyo3(signature = (skill, x, features=None, detector="exploration"))]

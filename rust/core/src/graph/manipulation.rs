@@ -230,34 +230,64 @@ impl ManipulationGraph {
     /// [`ModeDetector::classify_on`]): after a recovery whose grip and pushing changed the
     /// grasp, the held object's contact with the world tells the outcome, the electrodes no
     /// longer do, except between modes the world contact leaves open (posterior below
-    /// [`MIN_CONFIDENCE`]; [`ModeDetector::classify_among_on_resolving`]).
+    /// [`MIN_CONFIDENCE`]; [`ModeDetector::classify_among_on_resolving`]). The success
+    /// mode counts only within the skill's success envelope on `subset`
+    /// ([`Self::held_to_success_envelope`]), as it does for an oracle's probe: both read
+    /// explorations.
     pub fn judge_on(&self, skill: usize, features: &[f64], subset: &[usize]) -> Result<Outcome> {
-        self.judge_by_on(&self.exploration_detector, skill, features, subset)
+        let verdict = self.verdict_on(&self.exploration_detector, skill, features, subset)?;
+        let verdict = self.held_to_success_envelope(skill, features, subset, verdict)?;
+        Ok(self.outcome(skill, verdict))
     }
 
     /// [`Self::judge_on`] by the window detector: a skill's last window after a recovery, as
     /// an oracle judging online reads it, on the features `subset` only (a grasp retried from
     /// a displaced start holds the cylinder elsewhere in the hand, which the electrodes read).
+    /// Not held to the success envelope: that spans explorations, whose pushes and turns
+    /// one window at rest does not show: held to it, a lift after a random pinch retry read
+    /// novel (its height 1.13 and 1.82 of the envelope's limit out), and a random retry of
+    /// the lift then broke two grasps that had succeeded (seeds 1 and 2 at `--quick`).
     pub fn judge_window_on(
         &self,
         skill: usize,
         features: &[f64],
         subset: &[usize],
     ) -> Result<Outcome> {
-        self.judge_by_on(&self.detector, skill, features, subset)
+        let verdict = self.verdict_on(&self.detector, skill, features, subset)?;
+        Ok(self.outcome(skill, verdict))
     }
 
-    fn judge_by_on(
+    fn verdict_on(
         &self,
         detector: &ModeDetector,
         skill: usize,
         features: &[f64],
         subset: &[usize],
-    ) -> Result<Outcome> {
+    ) -> Result<Verdict> {
         let own = self.own_modes(skill)?;
-        let verdict =
-            detector.classify_among_on_resolving(features, &own, subset, MIN_CONFIDENCE)?;
-        Ok(self.outcome(skill, verdict))
+        detector.classify_among_on_resolving(features, &own, subset, MIN_CONFIDENCE)
+    }
+
+    /// `verdict` on the mode features `x`, read on `subset`, with a reading of `skill`'s
+    /// success mode outside the skill's [`SuccessEnvelope`] made novel: the mode may pool
+    /// other skills' ends (a blade pressed on the block beside the screw head, 2 mm below
+    /// where every twist ended, read as the last twist's success), so it is no state the
+    /// graph knows for this skill.
+    pub fn held_to_success_envelope(
+        &self,
+        skill: usize,
+        x: &[f64],
+        subset: &[usize],
+        mut verdict: Verdict,
+    ) -> Result<Verdict> {
+        if verdict.mode.is_some()
+            && verdict.mode == self.success_mode(skill)?
+            && !self.within_success_envelope(skill, x, subset)?
+        {
+            verdict.mode = None;
+            verdict.novel = true;
+        }
+        Ok(verdict)
     }
 
     /// The modes the graph knows for `skill`: its success mode and the failure modes its

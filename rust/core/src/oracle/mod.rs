@@ -672,25 +672,20 @@ impl Oracle {
         // their forces, and on the world contact alone the last twist's end read as the
         // landing's success (another skill's mode) at the papers' sizes: every probe refused.
         let own = self.graph.own_modes(shown)?;
-        let mut verdict = detector.classify_among_on_resolving(
+        let verdict = detector.classify_among_on_resolving(
             &x,
             &own,
             &features::WORLD_CONTACT_FEATURES,
             self.config.min_confidence,
         )?;
-        // The success mode, but not where `shown`'s own explorations ended in it: the pooled
-        // mode also spans other skills' ends (a blade pressed on the block beside the head,
-        // 2 mm below where every twist ended, read as the last twist's success). No known
-        // state, then: novel.
-        if verdict.mode.is_some()
-            && verdict.mode == self.graph.success_mode[shown]
-            && !self
-                .graph
-                .within_success_envelope(shown, &x, &features::WORLD_CONTACT_FEATURES)?
-        {
-            verdict.mode = None;
-            verdict.novel = true;
-        }
+        // Held to where `shown`'s own explorations ended in its success mode: a pooled
+        // mode also spans other skills' ends.
+        let verdict = self.graph.held_to_success_envelope(
+            shown,
+            &x,
+            &features::WORLD_CONTACT_FEATURES,
+            verdict,
+        )?;
         let w = self.config.weights;
         let mut terms = RewardTerms::default();
         let (mut success, mut failure, mut terminated) = (false, false, false);
@@ -1281,8 +1276,17 @@ mod tests {
             g.within_success_envelope(0, &[-2.0, 0.0501], &both)
                 .unwrap()
         );
+        // The graph's judge of an exploration after a recovery holds it there too; one
+        // online window (no exploration) is not held to it.
+        let judged = g.judge_on(0, &at_52, &both).unwrap();
+        assert!(!judged.success && !judged.failure, "{judged:?}");
+        assert!(judged.verdict.novel && judged.verdict.mode.is_none());
+        assert!(g.judge_window_on(0, &at_52, &both).unwrap().success);
+        assert!(g.judge_on(1, &at_52, &both).unwrap().success);
+        assert!(g.judge_on(0, &[-2.0, 0.0501], &both).unwrap().success);
         // On the force alone both skills' ends agree.
         assert!(g.within_success_envelope(0, &at_52, &[0]).unwrap());
+        assert!(g.judge_on(0, &at_52, &[0]).unwrap().success);
         assert!(matches!(
             g.within_success_envelope(0, &at_52, &[2]),
             Err(Error::InvalidParameter { .. })
