@@ -32,7 +32,7 @@ def main() -> None:
     ap.add_argument("--out", default=None)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
-    options = RunOptions.quick(args.seed) if args.quick else RunOptions(seed=args.seed)
+    options = RunOptions.quick(args.seed, args.task) if args.quick else RunOptions(seed=args.seed)
     out = args.out or f"runs/{args.task}-{'quick' if args.quick else 'full'}"
     run = Run(out, args.task, options)
     run.run_until("graph")

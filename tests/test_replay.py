@@ -373,17 +373,21 @@ def test_a_pinch_by_the_edge_that_lifts_the_cylinder_is_judged_by_the_lift(monke
 
 @pytest.mark.parametrize("task", ["peg-square", "peg-curved"])
 def test_a_cornered_grooves_learned_plan_replays_into_the_hole(tmp_path, task):
-    """Skills move straight to their learned targets. The plan learned from 6 demonstrations
-    (as ``--quick``) has a skill ending where the peg meets the corner's end wall (BOCPD finds
-    that contact), the curved groove's S bend guides the straight move there, and the skill
+    """Skills move straight to their learned targets. The plan learned as at ``--quick`` (6
+    demonstrations, the curved board 8) has the five skills (the surface contact, the groove
+    entry, the corner, the hole's top and bottom: with 6 the curved board's groove entry
+    merged into the contact's cluster), a skill ending where the peg meets the corner's end
+    wall (BOCPD finds that contact), the curved groove's S bend guides the straight move
+    there, and the skill
     ending at the hole's top carries the peg past the hole's near edge (the demonstrator
     pushed on into the groove's end; aimed at the hole, the peg had stopped ~6 mm short).
     Open loop, it succeeds in nominal worlds."""
     from manigraph.envs.tasks import END_PUSH
     from manigraph.pipeline.stages import Run, RunOptions
 
-    run = Run(tmp_path, task, RunOptions.quick(0), show=False)
+    run = Run(tmp_path, task, RunOptions.quick(0, task), show=False)
     plan = run.plan()
+    assert len(plan) == 5, [s.skill for s in plan]
     into_corner = np.array([END_PUSH, -GROOVE_LEAD])
     assert min(np.linalg.norm(s.target[:2] - into_corner) for s in plan) < 0.0015
     for k in range(3):

@@ -122,7 +122,7 @@ def segment_demo(args: argparse.Namespace) -> int:
 def pipeline(args: argparse.Namespace) -> int:
     from manigraph.pipeline.stages import Run, RunOptions
 
-    options = RunOptions.quick(args.seed) if args.quick else RunOptions(seed=args.seed)
+    options = RunOptions.quick(args.seed, args.task) if args.quick else RunOptions(seed=args.seed)
     if args.timesteps is not None:
         from manigraph.envs.tasks import make_task
         from manigraph.pipeline.stages import task_config

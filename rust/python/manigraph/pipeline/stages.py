@@ -47,6 +47,14 @@ TASK_NAMES = ("grasp", "unscrew", "peg", "peg-straight", "peg-square", "peg-curv
 #: Folds of the goal detectors' cross-validation (001 §4.2).
 GOAL_FOLDS = 5
 
+#: Demonstrations at ``--quick`` where six do not give a task's graph its skills. The curved
+#: groove's entry ends 11 mm from the surface contact's end: with six demonstrations the
+#: eigengap merged them with seeds 0-2 (4 clusters, 0.313 against 0.304 for 5 with seed 0),
+#: and the failure then showed only at the corner, after a drag beside the groove that no
+#: retry recovered from. With eight, 5 skills with seeds 0-2 (0.331 against 0.232; seven:
+#: seeds 0 and 1 only).
+QUICK_DEMONSTRATIONS = {"peg-curved": 8}
+
 
 class RunFolderError(ConfigError):
     """A run folder that cannot be resumed with these settings."""
@@ -64,8 +72,11 @@ class RunOptions:
     retry_timesteps: int = 1500  # training steps of a recovery by retries (grasp, unscrew)
 
     @classmethod
-    def quick(cls, seed: int = 0) -> RunOptions:
-        return cls(6, 6, 4, 10, 20000, seed, retry_timesteps=1000)
+    def quick(cls, seed: int = 0, task: str | None = None) -> RunOptions:
+        """A few minutes on 2 cores; ``task`` (a ``TASK_NAMES`` name) may need more
+        demonstrations for its graph (``QUICK_DEMONSTRATIONS``)."""
+        demonstrations = QUICK_DEMONSTRATIONS.get(task, 6)
+        return cls(demonstrations, 6, 4, 10, 20000, seed, retry_timesteps=1000)
 
     def training_steps(self, kind: str) -> int:
         """The training steps of a recovery of ``kind`` (``Task.recovery_kind``)."""
