@@ -378,10 +378,9 @@ def test_a_cornered_grooves_learned_plan_replays_into_the_hole(tmp_path, task):
     entry, the corner, the hole's top and bottom: with 6 the curved board's groove entry
     merged into the contact's cluster), a skill ending where the peg meets the corner's end
     wall (BOCPD finds that contact), the curved groove's S bend guides the straight move
-    there, and the skill
-    ending at the hole's top carries the peg past the hole's near edge (the demonstrator
-    pushed on into the groove's end; aimed at the hole, the peg had stopped ~6 mm short).
-    Open loop, it succeeds in nominal worlds."""
+    there, and the skill ending at the hole's top carries the peg past the hole's near edge
+    (the demonstrator pushed on into the groove's end; aimed at the hole, the peg had stopped
+    ~6 mm short). Open loop, it succeeds in nominal worlds."""
     from manigraph.envs.tasks import END_PUSH
     from manigraph.pipeline.stages import Run, RunOptions
 

@@ -243,8 +243,8 @@ impl ManipulationGraph {
     /// [`Self::judge_on`] by the window detector: a skill's last window after a recovery, as
     /// an oracle judging online reads it, on the features `subset` only (a grasp retried from
     /// a displaced start holds the cylinder elsewhere in the hand, which the electrodes read).
-    /// Not held to the success envelope: that spans explorations, whose pushes and turns
-    /// one window at rest does not show: held to it, a lift after a random pinch retry read
+    /// Not held to the success envelope, which spans explorations, whose pushes and turns
+    /// one window at rest does not show. Held to it, a lift after a random pinch retry read
     /// novel (its height 1.13 and 1.82 of the envelope's limit out), and a random retry of
     /// the lift then broke two grasps that had succeeded (seeds 1 and 2 at `--quick`).
     pub fn judge_window_on(
@@ -362,9 +362,9 @@ impl ManipulationGraph {
     }
 }
 
-/// Per skill with a success mode (`success_mode`), the envelope of the `rows` (row-major, `dim` columns; row
-/// `i` of mode `labels[i]`, explored after skill `skills[i]`) in which that skill ended in its
-/// success mode; the floor is the detector's, from all the rows.
+/// Per skill with a success mode (`success_mode`), the envelope of the `rows` (row-major,
+/// `dim` columns; row `i` of mode `labels[i]`, explored after skill `skills[i]`) in which that
+/// skill ended in its success mode; the floor is the detector's, from all the rows.
 fn success_envelopes(
     success_mode: &[Option<usize>],
     rows: &[f64],
